@@ -1,0 +1,239 @@
+"""The manipulation environment: one torque-driven Panda, a task's objects, 20 Hz control over 500 Hz physics.
+
+    env = make_env("stack", variant="D0")
+    obs = env.reset(seed=0)
+    obs, reward, done, info = env.step(action)      # action [7] in [-1, 1]: delta pose + gripper
+
+Observations use robomimic's low-dim key names; quaternions are (x, y, z, w) like robomimic/robosuite (MuJoCo's
+own (w, x, y, z) stays inside this module). `get_state`/`set_state` cover MuJoCo's full integration state
+(`mjSTATE_INTEGRATION`: time, qpos, qvel, actuation, mocap target, applied forces, warm start), so a state and
+the actions that follow it replay bit-for-bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from mgtorch.envs.controller import ControllerConfig, OSCController
+from mgtorch.envs.registry import get_task
+from mgtorch.envs.task import Task
+from mgtorch.errors import ConfigError, SimulationError
+
+CONTROL_HZ = 20
+ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
+FINGER_JOINTS = ("finger_joint1", "finger_joint2")
+# robosuite's Panda init_qpos: gripper above the table centre, pointing down
+Q_HOME = np.array([0.0, np.pi / 16, 0.0, -np.pi / 2 - np.pi / 3, 0.0, np.pi - 0.2, np.pi / 4])
+STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+@dataclass
+class EnvConfig:
+    """Environment settings shared by every task."""
+
+    task: str = "stack"
+    variant: str = "D0"
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    control_hz: int = CONTROL_HZ
+    home_noise: float = 0.02  # rad, uniform noise on the home joint angles at reset (robosuite's default)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.controller, dict):
+            self.controller = ControllerConfig(**self.controller)
+        if self.control_hz <= 0:
+            raise ConfigError(f"env.control_hz must be > 0, got {self.control_hz}")
+        if self.home_noise < 0:
+            raise ConfigError(f"env.home_noise must be >= 0, got {self.home_noise}")
+
+
+def quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    return np.array([q[1], q[2], q[3], q[0]])
+
+
+def pose_matrix(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rot
+    T[:3, 3] = pos
+    return T
+
+
+class ManipulationEnv:
+    """A task's scene with the Panda, its controller and the bookkeeping generation needs (`datagen_info`)."""
+
+    def __init__(self, cfg: EnvConfig | None = None, **overrides: object) -> None:
+        cfg = cfg or EnvConfig(**overrides)  # type: ignore[arg-type]
+        self.cfg = cfg
+        self.task: Task = get_task(cfg.task, cfg.variant)
+        self.variant = cfg.variant
+        self.model = mujoco.MjModel.from_xml_path(str(self.task.xml_file))
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        physics_hz = round(1.0 / m.opt.timestep)
+        if physics_hz % cfg.control_hz:
+            raise ConfigError(f"control_hz={cfg.control_hz} must divide the physics rate {physics_hz} Hz")
+        self.n_substeps = physics_hz // cfg.control_hz
+        self.arm_qpos = np.array([m.joint(j).qposadr[0] for j in ARM_JOINTS])
+        self.arm_dofs = np.array([m.joint(j).dofadr[0] for j in ARM_JOINTS])
+        self.finger_qpos = np.array([m.joint(j).qposadr[0] for j in FINGER_JOINTS])
+        self.finger_dofs = np.array([m.joint(j).dofadr[0] for j in FINGER_JOINTS])
+        self.controller = OSCController(m, cfg.controller, self.arm_dofs, Q_HOME)
+        self.site_id = self.controller.site_id
+        self.body_ids = {name: m.body(name).id for name in self.task.objects}
+        self.pad_geoms = (m.geom("left_pad").id, m.geom("right_pad").id)
+        self.state_size = mujoco.mj_stateSize(m, STATE_SPEC)
+        self.rng = np.random.default_rng(0)
+        self.num_steps = 0
+        self.last_target: np.ndarray = np.eye(4)
+        self.last_gripper = -1.0
+
+    # --- episode -----------------------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, variant: str | None = None) -> dict[str, np.ndarray]:
+        """Sample a new scene from the variant's reset distribution; `seed` makes it reproducible."""
+        if variant is not None:
+            if variant not in self.task.variants:
+                raise ConfigError(f"task {self.task.name!r} has no variant {variant!r}; "
+                                  f"its variants are {list(self.task.variants)}")
+            self.variant = variant
+        self.rng = np.random.default_rng(seed)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self.arm_qpos] = Q_HOME + self.rng.uniform(-1, 1, 7) * self.cfg.home_noise
+        d.qpos[self.finger_qpos] = self.cfg.controller.gripper_open
+        self.task.sample_scene(self, self.rng, self.variant)
+        mujoco.mj_forward(m, d)
+        p, R = self.controller.eef_pose(d)
+        self.controller.set_target(d, p, R)
+        self.controller.set_gripper(d, -1.0)
+        self.last_target = pose_matrix(p, R)
+        self.last_gripper = -1.0
+        # let the objects settle on the table before the episode starts
+        mujoco.mj_step(m, d, nstep=50)
+        self._check_stable()
+        self.num_steps = 0
+        return self.observation()
+
+    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, dict]:
+        """One control step with a delta action [7] (see mgtorch/envs/controller.py for the convention)."""
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (7,):
+            raise ConfigError(f"action must have shape (7,), got {action.shape}")
+        p, R = self.controller.delta_to_target(self.data, action)
+        return self.step_target(p, R, float(action[6]))
+
+    def step_target(self, p_target: np.ndarray, R_target: np.ndarray, gripper: float
+                    ) -> tuple[dict[str, np.ndarray], float, bool, dict]:
+        """One control step towards an absolute target pose (p* [3], R* [3, 3]) with gripper in [-1, 1]."""
+        self.controller.set_target(self.data, p_target, R_target)
+        self.controller.set_gripper(self.data, gripper)
+        self.last_target = pose_matrix(p_target, R_target)
+        self.last_gripper = gripper
+        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+        self._check_stable()
+        self.num_steps += 1
+        success = self.task.is_success(self)
+        return self.observation(), float(success), success, {"success": success}
+
+    def _check_stable(self) -> None:
+        d = self.data
+        if not np.isfinite(d.qpos).all() or not np.isfinite(d.qvel).all() or np.abs(d.qvel).max() > 1e3:
+            raise SimulationError(f"simulation diverged at step {self.num_steps} (non-finite or huge velocity)")
+        if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:
+            raise SimulationError(f"MuJoCo reported bad accelerations at step {self.num_steps}")
+
+    # --- state -------------------------------------------------------------------------------------------------
+    def get_state(self) -> np.ndarray:
+        """Full integration state [S] (float64)."""
+        s = np.empty(self.state_size)
+        mujoco.mj_getState(self.model, self.data, s, STATE_SPEC)
+        return s
+
+    def set_state(self, state: np.ndarray) -> None:
+        """Restore a state from `get_state` (also recomputes derived quantities)."""
+        state = np.asarray(state, dtype=np.float64)
+        if state.shape != (self.state_size,):
+            raise ConfigError(f"state must have shape ({self.state_size},) for task {self.task.name!r}, "
+                              f"got {state.shape}: was it recorded with another task or model?")
+        mujoco.mj_setState(self.model, self.data, state, STATE_SPEC)
+        mujoco.mj_forward(self.model, self.data)
+        p, R = self.controller.eef_pose(self.data)
+        mid = self.controller.mocap_id
+        R_t = np.zeros(9)
+        mujoco.mju_quat2Mat(R_t, self.data.mocap_quat[mid])
+        self.last_target = pose_matrix(self.data.mocap_pos[mid].copy(), R_t.reshape(3, 3))
+
+    # --- queries -------------------------------------------------------------------------------------------------
+    def eef_pose(self) -> np.ndarray:
+        """Measured end-effector (grip site) pose T_world_eef [4, 4]."""
+        return pose_matrix(*self.controller.eef_pose(self.data))
+
+    def object_pose(self, name: str) -> np.ndarray:
+        """T_world_obj [4, 4] of a task object."""
+        b = self.body_ids[name]
+        return pose_matrix(self.data.xpos[b], self.data.xmat[b].reshape(3, 3))
+
+    def gripper_width(self) -> float:
+        return float(self.data.qpos[self.finger_qpos].sum())
+
+    def contacts_between(self, geoms_a: set[int] | tuple[int, ...], geoms_b: set[int] | tuple[int, ...]) -> bool:
+        """Whether any active contact touches one geom of each group."""
+        c = self.data.contact
+        n = self.data.ncon
+        if n == 0:
+            return False
+        g1, g2 = c.geom1[:n], c.geom2[:n]
+        a, b = np.isin(g1, geoms_a), np.isin(g2, geoms_b)
+        a2, b2 = np.isin(g2, geoms_a), np.isin(g1, geoms_b)
+        return bool(np.any((a & b) | (a2 & b2)))
+
+    def is_grasping(self, body: str) -> bool:
+        """Both finger pads touch the body's geoms (robosuite's `check_grasp`)."""
+        geoms = tuple(np.flatnonzero(self.model.geom_bodyid == self.body_ids[body]))
+        return (self.contacts_between((self.pad_geoms[0],), geoms)
+                and self.contacts_between((self.pad_geoms[1],), geoms))
+
+    def is_success(self) -> bool:
+        return self.task.is_success(self)
+
+    def observation(self) -> dict[str, np.ndarray]:
+        """robomimic low-dim observation dict."""
+        d = self.data
+        q = d.qpos[self.arm_qpos]
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, d.site_xmat[self.site_id])
+        if quat[0] < 0:  # one hemisphere, so a policy never sees the q / -q jump
+            quat = -quat
+        return {
+            "robot0_eef_pos": d.site_xpos[self.site_id].copy(),
+            "robot0_eef_quat": quat_wxyz_to_xyzw(quat),
+            "robot0_gripper_qpos": np.array([d.qpos[self.finger_qpos[0]], -d.qpos[self.finger_qpos[1]]]),
+            "robot0_joint_pos": q.copy(),
+            "robot0_joint_pos_cos": np.cos(q),
+            "robot0_joint_pos_sin": np.sin(q),
+            "robot0_joint_vel": d.qvel[self.arm_dofs].copy(),
+            "object": self.task.object_obs(self),
+        }
+
+    def datagen_info(self) -> dict[str, object]:
+        """What generation needs at this step: eef pose, controller target, object poses, subtask signals."""
+        return {
+            "eef_pose": self.eef_pose(),
+            "target_pose": self.last_target.copy(),
+            "object_poses": {name: self.object_pose(name) for name in self.task.objects},
+            "subtask_term_signals": {k: float(v) for k, v in self.task.subtask_signals(self).items()},
+            "gripper_action": np.array([self.last_gripper]),
+        }
+
+    def env_args(self) -> dict:
+        """robomimic's `env_args` record: enough to rebuild this environment."""
+        from dataclasses import asdict
+
+        return {"env_name": self.task.name, "type": "mgtorch", "env_kwargs": asdict(self.cfg)
+                | {"variant": self.variant}}
+
+
+def make_env(task: str = "stack", variant: str = "D0", **kwargs: object) -> ManipulationEnv:
+    """Build the environment of a registered task."""
+    return ManipulationEnv(EnvConfig(task=task, variant=variant, **kwargs))  # type: ignore[arg-type]

@@ -1,0 +1,149 @@
+"""Operational-space pose controller for the torque-driven Panda.
+
+Control law. At every 500 Hz physics step the arm receives
+
+    tau = J^T (Kp * e - Kd * J qdot) + tau_null,        e = pose error of `grip_site` w.r.t. the target frame,
+
+with gravity compensated by MuJoCo's body `gravcomp`. The task-space part is evaluated by MuJoCo itself: six
+Cartesian site actuators (`site="grip_site" refsite="target_site"`, affine bias -kp*length - kv*velocity) measure
+the end-effector pose in the frame of the target and push back along the Jacobian. The controller only moves the
+target frame (a mocap body with no geometry and no constraint) once per 20 Hz control step. Evaluating the law in C
+at every physics step is what lets the controller cost a small fraction of a control step (see bench/env_step.py);
+a Python OSC recomputed at 500 Hz would cost several times the physics.
+
+Deliberate simplification: the task-space gains are force/torque gains (impedance form, as in Khatib's OSC with the
+inertia matrix Lambda replaced by a constant), so the closed-loop response is not perfectly decoupled across
+directions; the tracking test in tests/test_controller.py checks the accuracy that matters (5 mm / 0.05 rad).
+
+The null-space term pulls the redundant elbow towards the home posture, projected with the Jacobian's
+pseudo-inverse so that it does not disturb the end-effector; it is updated once per control step.
+
+Actions (robosuite OSC_POSE convention, delta mode): a[0:3] in [-1, 1] scaled by `max_dpos` metres, a[3:6] in
+[-1, 1] scaled by `max_drot` radians (axis-angle, world frame), applied to the *measured* end-effector pose:
+    p* = p + a[:3] * max_dpos,   R* = exp(a[3:6] * max_drot) R.
+a[6] is the gripper: -1 open, +1 closed (continuous values interpolate the finger opening).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from mgtorch.errors import ConfigError
+
+
+@dataclass
+class ControllerConfig:
+    """Gains and action scaling of the operational-space controller."""
+
+    kp_pos: float = 800.0  # N/m
+    kd_pos: float = 70.0  # N s/m
+    kp_rot: float = 40.0  # N m/rad
+    kd_rot: float = 3.0  # N m s/rad
+    max_force: float = 150.0  # N, per axis
+    max_torque: float = 25.0  # N m, per axis
+    max_dpos: float = 0.05  # m per control step at |a| = 1 (robosuite OSC output_max)
+    max_drot: float = 0.5  # rad per control step at |a| = 1
+    kp_null: float = 10.0  # N m/rad towards the home posture, projected into the null space
+    gripper_open: float = 0.04  # finger opening (m, each finger) for a = -1
+
+    def __post_init__(self) -> None:
+        for name in ("kp_pos", "kd_pos", "kp_rot", "kd_rot", "max_force", "max_torque", "max_dpos", "max_drot"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"controller.{name} must be > 0, got {getattr(self, name)}")
+        if self.kp_null < 0:
+            raise ConfigError(f"controller.kp_null must be >= 0, got {self.kp_null}")
+        if not 0 < self.gripper_open <= 0.04:
+            raise ConfigError(f"controller.gripper_open must be in (0, 0.04] m, got {self.gripper_open}")
+
+
+def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
+    """exp map of a rotation vector [3] -> [3, 3] (MuJoCo's quaternion integrator, exact for any angle)."""
+    quat = np.array([1.0, 0.0, 0.0, 0.0])
+    mujoco.mju_quatIntegrate(quat, np.asarray(rv, dtype=np.float64), 1.0)
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, quat)
+    return R.reshape(3, 3)
+
+
+def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
+    """log map of a rotation [3, 3] -> rotation vector [3] with angle in [0, pi]."""
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=np.float64).ravel())
+    rv = np.zeros(3)
+    mujoco.mju_quat2Vel(rv, quat, 1.0)
+    return rv
+
+
+ARM_ACTUATORS = ("osc_x", "osc_y", "osc_z", "osc_rx", "osc_ry", "osc_rz")
+
+
+class OSCController:
+    """Turns delta or absolute pose commands into the target frame and gripper command of a Panda scene."""
+
+    def __init__(self, model: mujoco.MjModel, cfg: ControllerConfig, arm_dof_ids: np.ndarray,
+                 q_home: np.ndarray) -> None:
+        self.model = model
+        self.cfg = cfg
+        self.site_id = model.site("grip_site").id
+        self.mocap_id = model.body("target").mocapid[0]
+        self.gripper_act = model.actuator("gripper").id
+        self.arm_acts = np.array([model.actuator(n).id for n in ARM_ACTUATORS])
+        self.dof_ids = arm_dof_ids
+        self.q_home = q_home.copy()
+        self._jacp = np.zeros((3, model.nv))
+        self._jacr = np.zeros((3, model.nv))
+        self._quat = np.zeros(4)
+        self.apply_gains()
+
+    def apply_gains(self) -> None:
+        """Write the configured gains into the model's Cartesian actuators."""
+        c, m = self.cfg, self.model
+        for k, act in enumerate(self.arm_acts):
+            kp, kd, lim = (c.kp_pos, c.kd_pos, c.max_force) if k < 3 else (c.kp_rot, c.kd_rot, c.max_torque)
+            m.actuator_gainprm[act, 0] = 0.0
+            m.actuator_biasprm[act, :3] = (0.0, -kp, -kd)
+            m.actuator_forcerange[act] = (-lim, lim)
+            m.actuator_forcelimited[act] = 1
+
+    # --- target handling -------------------------------------------------------------------------------------
+    def eef_pose(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """Measured end-effector pose: position [3] and rotation [3, 3] in the world frame."""
+        return data.site_xpos[self.site_id].copy(), data.site_xmat[self.site_id].reshape(3, 3).copy()
+
+    def delta_to_target(self, data: mujoco.MjData, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Target pose (p*, R*) from a delta action [>= 6] against the measured pose."""
+        a = np.clip(action[:6], -1.0, 1.0)
+        p, R = self.eef_pose(data)
+        return p + a[:3] * self.cfg.max_dpos, rotvec_to_matrix(a[3:6] * self.cfg.max_drot) @ R
+
+    def target_to_delta(self, data: mujoco.MjData, p_target: np.ndarray, R_target: np.ndarray) -> np.ndarray:
+        """Delta arm action [6] that reaches (p*, R*) from the measured pose, clipped to [-1, 1]."""
+        p, R = self.eef_pose(data)
+        dp = (p_target - p) / self.cfg.max_dpos
+        rv = matrix_to_rotvec(R_target @ R.T)
+        return np.clip(np.concatenate([dp, rv / self.cfg.max_drot]), -1.0, 1.0)
+
+    def set_target(self, data: mujoco.MjData, p_target: np.ndarray, R_target: np.ndarray) -> None:
+        """Move the controller's target frame to (p*, R*) and refresh the null-space torque."""
+        data.mocap_pos[self.mocap_id] = p_target
+        mujoco.mju_mat2Quat(self._quat, np.ascontiguousarray(R_target).ravel())
+        data.mocap_quat[self.mocap_id] = self._quat
+        self._null_space(data)
+
+    def set_gripper(self, data: mujoco.MjData, g: float) -> None:
+        """Gripper command g in [-1 (open), 1 (closed)] -> finger opening."""
+        g = min(max(float(g), -1.0), 1.0)
+        data.ctrl[self.gripper_act] = 0.5 * (1.0 - g) * self.cfg.gripper_open
+
+    def _null_space(self, data: mujoco.MjData) -> None:
+        if self.cfg.kp_null == 0:
+            return
+        mujoco.mj_jacSite(self.model, data, self._jacp, self._jacr, self.site_id)
+        J = np.vstack([self._jacp[:, self.dof_ids], self._jacr[:, self.dof_ids]])
+        q = data.qpos[self.dof_ids]
+        tau0 = self.cfg.kp_null * (self.q_home - q)
+        N = np.eye(len(self.dof_ids)) - np.linalg.pinv(J) @ J
+        data.qfrc_applied[self.dof_ids] = N.T @ tau0

@@ -1,0 +1,59 @@
+"""What a task declares: its scene, objects, reset distributions, subtasks, signals and success predicate.
+
+Adding a task means writing one module in `mgtorch/envs/tasks/` (a `Task` subclass plus its MJCF beside it) and
+decorating the class with `@register_task("name")`; see `mgtorch/envs/registry.py`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from mgtorch.envs.base import ManipulationEnv
+
+
+@dataclass(frozen=True)
+class SubtaskSpec:
+    """One object-centric subtask of a task (MimicGen's `subtask_term_signal` / `object_ref` pair).
+
+    object_ref: the object the end-effector motion is expressed against (None: replay untransformed).
+    term_signal: name of the binary signal whose first 0->1 transition ends the subtask (None for the last).
+    term_offset_range: random shift (steps) applied to the boundary at each generation attempt.
+    """
+
+    name: str
+    object_ref: str | None
+    term_signal: str | None
+    term_offset_range: tuple[int, int] = (0, 0)
+
+
+class Task(ABC):
+    """Base class of every task. Subclasses set the class attributes and implement the abstract methods."""
+
+    name: str = ""
+    xml_file: Path
+    objects: tuple[str, ...] = ()  # names of the bodies whose poses datagen_info records
+    variants: tuple[str, ...] = ("D0",)
+    subtasks: tuple[SubtaskSpec, ...] = ()
+    horizon: int = 400  # control steps per episode for rollouts
+
+    @abstractmethod
+    def sample_scene(self, env: ManipulationEnv, rng: np.random.Generator, variant: str) -> None:
+        """Place the task's objects by sampling the variant's reset distribution (writes env.data.qpos)."""
+
+    @abstractmethod
+    def subtask_signals(self, env: ManipulationEnv) -> dict[str, bool]:
+        """Current value of every subtask termination signal."""
+
+    @abstractmethod
+    def is_success(self, env: ManipulationEnv) -> bool:
+        """The task's success predicate on the current simulator state."""
+
+    @abstractmethod
+    def object_obs(self, env: ManipulationEnv) -> np.ndarray:
+        """robomimic's flat `object` observation (object poses and relative positions)."""
