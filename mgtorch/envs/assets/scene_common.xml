@@ -1,7 +1,6 @@
 <!-- Shared scene parts: physics options, table, floor, lights. Table top at z = 0.8 m (robosuite's convention). -->
 <mujocoinclude>
-  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10" iterations="30"
-          ls_iterations="10"/>
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <size memory="8M"/>
   <visual>
     <global offwidth="640" offheight="480"/>

@@ -1,0 +1,142 @@
+"""Recording episodes: per-step observations, actions, states and `datagen_info`, and source-demo collection.
+
+`EpisodeRecorder` is shared by the source-demo recorder here and by data generation, so both write the same
+robomimic layout. `record_source_demos` runs a task's scripted demonstrator until N successful demos are kept.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from mgtorch.data.robomimic_io import DatasetWriter, Episode
+from mgtorch.demos.scripted import get_script
+from mgtorch.envs.base import ManipulationEnv
+from mgtorch.errors import ConfigError, SimulationError
+
+
+class EpisodeRecorder:
+    """Accumulates one episode. Call `before_step(env)` then `after_step(env, action, success)` every step."""
+
+    def __init__(self, env: ManipulationEnv) -> None:
+        self.env = env
+        self.initial_state = env.get_state()
+        self.obs: dict[str, list[np.ndarray]] = {}
+        self.states: list[np.ndarray] = []
+        self.actions: list[np.ndarray] = []
+        self.rewards: list[float] = []
+        self.info: dict[str, list[np.ndarray]] = {}
+        self._pending: dict[str, np.ndarray] = {}
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def before_step(self) -> None:
+        env = self.env
+        self.states.append(env.get_state())
+        for k, v in env.observation().items():
+            self.obs.setdefault(k, []).append(v)
+        info = env.datagen_info()
+        self._pending = {"eef_pose": info["eef_pose"]}
+        for name, T in info["object_poses"].items():
+            self._pending[f"object_poses/{name}"] = T
+        for name, v in info["subtask_term_signals"].items():
+            self._pending[f"subtask_term_signals/{name}"] = np.float64(v)
+
+    def after_step(self, action: np.ndarray, success: bool) -> None:
+        """Record the action just executed; the controller target it produced becomes `target_pose`."""
+        self.actions.append(np.asarray(action, dtype=np.float64).copy())
+        self.rewards.append(float(success))
+        self._pending["target_pose"] = self.env.last_target.copy()
+        self._pending["gripper_action"] = np.array([action[6]], dtype=np.float64)
+        for k, v in self._pending.items():
+            self.info.setdefault(k, []).append(v)
+
+    def episode(self, attrs: dict | None = None) -> Episode:
+        T = len(self.actions)
+        dones = np.zeros(T, dtype=np.int64)
+        dones[-1] = 1
+        return Episode(
+            actions=np.stack(self.actions),
+            states=np.stack(self.states),
+            obs={k: np.stack(v) for k, v in self.obs.items()},
+            rewards=np.asarray(self.rewards),
+            dones=dones,
+            datagen_info={k: np.stack(v) for k, v in self.info.items()},
+            attrs=dict(attrs or {}),
+            initial_state=self.initial_state,
+        )
+
+
+def run_actions(env: ManipulationEnv, actions: Iterable[np.ndarray], max_steps: int,
+                stop_on_success: bool = True) -> tuple[EpisodeRecorder, bool]:
+    """Execute actions while recording; returns the recorder and whether success was reached (latched)."""
+    rec = EpisodeRecorder(env)
+    success = False
+    for action in actions:
+        if len(rec) >= max_steps:
+            break
+        rec.before_step()
+        _, _, succ, _ = env.step(action)
+        rec.after_step(action, succ)
+        success = success or succ
+        if success and stop_on_success:
+            break
+    return rec, success
+
+
+@dataclass
+class RecordStats:
+    num_demos: int
+    num_attempts: int
+    num_problematic: int
+    path: Path
+
+    @property
+    def success_rate(self) -> float:
+        return self.num_demos / max(self.num_attempts, 1)
+
+
+def record_source_demos(task: str, variant: str, num_demos: int, path: str | Path, seed: int = 0,
+                        max_attempts: int | None = None, progress: bool = True) -> RecordStats:
+    """Run the task's scripted demonstrator until `num_demos` successes; write them to `path` (robomimic HDF5).
+
+    Attempt i resets the scene with seed `seed + i` and draws the demonstrator's variation from its own stream,
+    so a file is reproducible from (task, variant, seed). Failed attempts are dropped and counted.
+    """
+    if num_demos < 1:
+        raise ConfigError(f"num_demos must be >= 1, got {num_demos}")
+    max_attempts = max_attempts or 5 * num_demos
+    env = ManipulationEnv(task=task, variant=variant)
+    script = get_script(task)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    attempts = problematic = 0
+    bar = tqdm(total=num_demos, desc=f"recording {task} {variant} source demos", disable=not progress)
+    with DatasetWriter(path, env.env_args(), extra_attrs={"source": "scripted", "seed": seed}) as writer:
+        while writer.num_demos < num_demos:
+            if attempts >= max_attempts:
+                raise ConfigError(f"only {writer.num_demos}/{num_demos} successful demos in {attempts} attempts; "
+                                  f"raise max_attempts or check the task's demonstrator")
+            env.reset(seed=seed + attempts)
+            rng = np.random.default_rng([seed, attempts, 1])
+            attempts += 1
+            try:
+                rec, ok = run_actions(env, _take(script(env, rng)), env.task.horizon)
+            except SimulationError:
+                problematic += 1
+                continue
+            if ok:
+                writer.append(rec.episode({"seed": seed + attempts - 1}))
+                bar.update(1)
+            bar.set_postfix(attempts=attempts)
+    bar.close()
+    return RecordStats(num_demos, attempts, problematic, path)
+
+
+def _take(it: Iterator[np.ndarray]) -> Iterator[np.ndarray]:
+    yield from it

@@ -1,0 +1,127 @@
+"""Scripted demonstrators: stand-ins for a careful human teleoperator, one per task.
+
+Each script approaches, grasps, transports and places with per-demo variation drawn from `rng`: approach and
+lift heights, speeds, small lateral via-point offsets and pauses. They drive the environment's controller with
+delta actions at 20 Hz through `mgtorch.demos.motion`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+
+import numpy as np
+
+from mgtorch.demos.motion import R_DOWN, hold, move_to, nearest_symmetric_yaw, rot_z, servo_object, yaw_of
+from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.tasks.stack import HALF_A, HALF_B
+from mgtorch.errors import UnknownNameError
+
+OPEN, CLOSE = -1.0, 1.0
+Script = Callable[[ManipulationEnv, np.random.Generator], Iterator[np.ndarray]]
+SCRIPTS: dict[str, Script] = {}
+
+
+def register_script(task: str) -> Callable[[Script], Script]:
+    def deco(fn: Script) -> Script:
+        SCRIPTS[task] = fn
+        return fn
+
+    return deco
+
+
+def get_script(task: str) -> Script:
+    if task not in SCRIPTS:
+        raise UnknownNameError(f"no scripted demonstrator for task {task!r}; available: {sorted(SCRIPTS)}")
+    return SCRIPTS[task]
+
+
+def _pause(env: ManipulationEnv, rng: np.random.Generator, gripper: float) -> Iterator[np.ndarray]:
+    if rng.random() < 0.4:
+        yield from hold(env, gripper, int(rng.integers(1, 6)))
+
+
+def _grasp(env, rng, p_grasp: np.ndarray, R: np.ndarray, speed: float) -> Iterator[np.ndarray]:
+    """Approach from above, descend, close, wait for the fingers."""
+    above = p_grasp + np.array([*rng.normal(0, 0.01, 2), rng.uniform(0.06, 0.12)])
+    yield from move_to(env, above, R, OPEN, speed)
+    yield from _pause(env, rng, OPEN)
+    yield from move_to(env, p_grasp, R, OPEN, speed * rng.uniform(0.4, 0.7), tol=0.003)
+    yield from hold(env, CLOSE, int(rng.integers(6, 10)))
+
+
+def _clear_grasp_yaw(obj_yaw: float, hand_yaw: float, to_obstacle: np.ndarray) -> float:
+    """Of the two grasps of a cube (fingers across either pair of faces), the one whose fingers stay clear of a
+    nearby obstacle, preferring less wrist rotation when both are clear."""
+    best, best_score = 0.0, np.inf
+    direction = to_obstacle / (np.linalg.norm(to_obstacle) + 1e-9)
+    for k in range(2):
+        yaw = nearest_symmetric_yaw(obj_yaw + k * np.pi / 2, hand_yaw, np.pi)
+        fingers = np.array([-np.sin(yaw), np.cos(yaw)])  # hand y axis in the world
+        score = abs(fingers @ direction) + 0.1 * abs(yaw - hand_yaw)
+        if score < best_score:
+            best, best_score = yaw, score
+    return best
+
+
+@register_script("stack")
+def stack_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np.ndarray]:
+    speed = rng.uniform(0.012, 0.022)
+    TA = env.object_pose("cubeA")
+    yaw = _clear_grasp_yaw(yaw_of(TA[:3, :3]), yaw_of(env.eef_pose()[:3, :3]),
+                           env.object_pose("cubeB")[:2, 3] - TA[:2, 3])
+    R = rot_z(yaw) @ R_DOWN
+    p_grasp = TA[:3, 3] + np.array([0.0, 0.0, rng.uniform(-0.004, 0.004)])
+    yield from _grasp(env, rng, p_grasp, R, speed)
+    lift = rng.uniform(0.08, 0.14)
+    p = env.eef_pose()[:3, 3]
+    yield from move_to(env, p + np.array([0, 0, lift]), R, CLOSE, speed)
+    yield from _pause(env, rng, CLOSE)
+    # transport: align cube A's centre over cube B (closed loop on the measured cube pose)
+    TB = env.object_pose("cubeB")
+    yaw_b = nearest_symmetric_yaw(yaw_of(TB[:3, :3]), yaw, np.pi / 2)
+    R_place = rot_z(yaw_b) @ R_DOWN
+    for height, sp in ((rng.uniform(0.03, 0.06), speed), (0.004, speed * 0.5)):
+        eef, pa = env.eef_pose()[:3, 3], env.object_pose("cubeA")[:3, 3]
+        goal_a = TB[:3, 3] + np.array([0, 0, HALF_A + HALF_B + height])
+        yield from move_to(env, eef + goal_a - pa, R_place, CLOSE, sp, tol=0.003)
+    yield from hold(env, OPEN, int(rng.integers(5, 9)))
+    p = env.eef_pose()[:3, 3]
+    yield from move_to(env, p + np.array([0, 0, rng.uniform(0.04, 0.08)]), R_place, OPEN, speed)
+
+
+def _wrap(a: float) -> float:
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+@register_script("square")
+def square_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np.ndarray]:
+    """Grasp the handle, carry the nut over the peg with the handle turned towards the robot (keeps the far
+    side of the ring within reach), line the ring up with the peg, lower it, let go."""
+    speed = rng.uniform(0.012, 0.02)
+    TN, TP = env.object_pose("nut"), env.object_pose("peg")
+    nut_yaw = yaw_of(TN[:3, :3])
+    # final nut yaw: aligned with the peg (quarter-turn symmetry) and handle pointing at the robot (yaw ~ pi)
+    final_nut_yaw = nearest_symmetric_yaw(yaw_of(TP[:3, :3]), np.pi, np.pi / 2)
+    turn = _wrap(final_nut_yaw - nut_yaw)
+    # of the two grasps (gripper symmetric under a half turn), the one that ends with the wrist nearer home
+    grasp_yaw = min((_wrap(nut_yaw + k * np.pi) for k in range(2)), key=lambda y: abs(_wrap(y + turn)))
+    R = rot_z(grasp_yaw) @ R_DOWN
+    handle = TN[:3, :3] @ np.array([0.065, 0.0, 0.0]) + TN[:3, 3]
+    yield from _grasp(env, rng, handle + np.array([0, 0, rng.uniform(-0.002, 0.003)]), R, speed)
+    p = env.eef_pose()[:3, 3]
+    yield from move_to(env, p + np.array([0, 0, rng.uniform(0.13, 0.17)]), R, CLOSE, speed)
+    yield from _pause(env, rng, CLOSE)
+    R_ins = rot_z(grasp_yaw + turn) @ R_DOWN
+    z_top = TP[2, 3] + 0.05
+    # carry over the peg and turn, then servo the measured ring centre onto the peg axis while lowering
+    hover = z_top + rng.uniform(0.03, 0.05)
+    eef, pn = env.eef_pose()[:3, 3], env.object_pose("nut")[:3, 3]
+    via = np.array([TP[0, 3], TP[1, 3], hover]) + rng.normal(0, 0.01, 3) * [1, 1, 0]
+    # the nut turns with the hand about the grasp point: aim the eef where the turned ring lands on `via`
+    yield from move_to(env, via - rot_z(turn) @ (pn - eef), R_ins, CLOSE, speed, tol=0.01)
+    for z_nut, n in ((hover, 12), (z_top + 0.01, 15), (z_top - 0.035, 20)):
+        yield from servo_object(env, "nut", np.array([TP[0, 3], TP[1, 3], z_nut]), R_ins, CLOSE, n,
+                                speed * 0.5)
+    yield from hold(env, OPEN, int(rng.integers(6, 10)))
+    p = env.eef_pose()[:3, 3]
+    yield from move_to(env, p + np.array([0, 0, rng.uniform(0.05, 0.1)]), R_ins, OPEN, speed)
