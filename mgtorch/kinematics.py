@@ -165,7 +165,10 @@ def build_panda_chain(xml_file: Path | str = PANDA_SCENE_XML) -> tuple[pk.Serial
 
 
 def _dls_step(J: Tensor, e: Tensor, reg: Tensor) -> Tensor:
-    """Damped least squares ``J^T (J J^T + reg)^-1 e``: ``J [B, 6, n]``, ``e [B, 6]``, ``reg [6, 6]`` -> ``[B, n]``."""
+    """Damped least squares ``J^T (J J^T + reg)^-1 e``: ``J [B, 6, n]``, ``e [B, 6]``, ``reg [B, 6, 6]``.
+
+    Returns ``[B, n]``; a zero column of ``J`` gives a zero step for that joint.
+    """
     Jt = J.transpose(-1, -2)
     return (Jt @ torch.linalg.solve(J @ Jt + reg, e[..., None]))[..., 0]
 
@@ -281,19 +284,23 @@ class PandaKinematics(nn.Module):
         T_target: Tensor,
         q0: Tensor,
         iters: int = 100,
-        damping: float = 1e-2,
+        damping: float = 1e-3,
         max_step: float = 0.2,
         pos_tol: float | None = 1e-6,
         rot_tol: float | None = 1e-6,
     ) -> IKResult:
         """Damped-least-squares IK of the grip site, batched, joint limits enforced by clamping.
 
-        Each iteration takes ``dq = J^T (J J^T + damping^2 I)^-1 e`` with ``e`` the world-frame error
-        (position; rotation vector of ``R_target R^T``), re-solved without the joints that sit at a limit and
-        would be pushed past it, scales it so that no joint moves more than ``max_step`` rad, and clamps
-        ``q + dq`` to the limits. Stops early once every element is within
-        ``pos_tol`` (m) and ``rot_tol`` (rad); pass ``None`` to always run ``iters`` iterations (this also
-        avoids one host sync per iteration on a GPU). No gradient flows through the solve.
+        Each iteration takes ``dq = J^T (J J^T + lam^2 I)^-1 e`` with ``e`` the world-frame error (position;
+        rotation vector of ``R_target R^T``) and the Levenberg-Marquardt damping of Sugihara (2011),
+        ``lam^2 = |e|^2 / 2 + damping^2``: heavy far from the target, where the linearisation is poor, and
+        vanishing near it, so the last iterations converge like Gauss-Newton even close to a singularity
+        (on random reachable targets this beats a fixed damping of 1e-2 at every start distance). Joints held
+        at a limit that the step would push past are dropped and the step re-solved without them; the step is
+        scaled so that no joint moves more than ``max_step`` rad, and ``q + dq`` is clamped to the limits.
+        Stops early once every element is within ``pos_tol`` (m) and ``rot_tol`` (rad); pass ``None`` to
+        always run ``iters`` iterations (this also avoids one host sync per iteration on a GPU). No gradient
+        flows through the solve.
 
         Args:
             T_target: ``[..., 4, 4]`` target ``T_world_eef``.
@@ -306,7 +313,7 @@ class PandaKinematics(nn.Module):
         T_target = T_target.expand(*batch, 4, 4).reshape(-1, 4, 4)
         q, _ = self._flat(q0.expand(*batch, len(ARM_JOINTS)))
         q = self.clamp(q)
-        reg = damping**2 * torch.eye(6, dtype=q.dtype, device=q.device)
+        eye = torch.eye(6, dtype=q.dtype, device=q.device)
         check = pos_tol is not None and rot_tol is not None
         for i in range(iters + 1):
             J, T = self.jacobian_and_pose(q)
@@ -316,6 +323,7 @@ class PandaKinematics(nn.Module):
             if i == iters or (check and bool(((pos_err <= pos_tol) & (rot_err <= rot_tol)).all())):
                 break
             e = torch.cat((e_pos, e_rot), dim=-1)
+            reg = (0.5 * (e * e).sum(-1) + damping**2)[:, None, None] * eye
             dq = _dls_step(J, e, reg)
             # A joint held at a limit that the step pushes further out would swallow its share of the step
             # and stall the solve there; solve again without it so the other six joints take over.

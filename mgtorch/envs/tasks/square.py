@@ -3,9 +3,10 @@
 Reset distributions (MimicGen): D0 nut x in (-0.115, -0.11), y in (0.11, 0.225), uniform yaw, peg fixed at
 (0.23, 0.10); D1 nut as D0's area widened and the peg anywhere in x (-0.1, 0.3), y (-0.2, 0.2); D2 nut and peg in
 +/-0.25 m with the peg rotated by [0, pi/2]. Subtasks: grasp the nut (signal `grasp`, object nut), then insert
-(object peg). Success: the nut rests down on the table around the peg: its centre within 1.2 cm of the peg axis
-and less than 2 cm above the table. The ring can only get there by sliding over the peg (6 mm clearance per
-side), so success requires solving the contact problem of the insertion.
+(object peg). Success: the nut is down on the peg and released: its centre within 1.2 cm of the peg axis, less
+than 4 cm above the table (the peg is 10 cm tall; robosuite's check is 5 cm) and no finger touches it. The ring
+can only get there by sliding over the peg (6 mm clearance per side), so success requires solving the contact
+problem of the insertion.
 """
 
 from __future__ import annotations
@@ -60,7 +61,10 @@ class Square(Task):
     def is_success(self, env) -> bool:
         pn = env.data.xpos[env.body_ids["nut"]]
         pp = env.data.xpos[env.body_ids["peg"]]
-        return bool(np.linalg.norm(pn[:2] - pp[:2]) < 0.012 and pn[2] < TABLE_Z + 0.02)
+        if not (np.linalg.norm(pn[:2] - pp[:2]) < 0.012 and pn[2] < TABLE_Z + 0.04):
+            return False
+        nut_geoms = tuple(np.flatnonzero(env.model.geom_bodyid == env.body_ids["nut"]))
+        return not env.contacts_between(env.pad_geoms, nut_geoms)
 
     def object_obs(self, env) -> np.ndarray:
         pn, qn = pose_obs(env, "nut")

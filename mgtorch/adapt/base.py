@@ -1,0 +1,82 @@
+"""Adaptation methods: how a source segment becomes targets in the new scene. One registry, chosen by `adapt=`.
+
+An adapter turns a source segment (its controller target poses and the reference object's pose at the segment
+start) into a `SegmentPlan`; the generator asks the plan for the k-th target pose at every control tick and
+passes the environment, so methods that re-target online (DMPs follow a moving object) can read the scene.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mgtorch.errors import UnknownNameError
+
+if TYPE_CHECKING:
+    from mgtorch.envs.base import ManipulationEnv
+
+
+class SegmentPlan(ABC):
+    """Target poses for one subtask, produced tick by tick."""
+
+    @abstractmethod
+    def __len__(self) -> int: ...
+
+    @abstractmethod
+    def target(self, k: int, env: ManipulationEnv) -> np.ndarray:
+        """T_world_target [4, 4] for tick k of the segment."""
+
+    def first_target(self) -> np.ndarray:
+        """The pose the transit interpolates to (before execution starts)."""
+        raise NotImplementedError
+
+
+class ArrayPlan(SegmentPlan):
+    """A plan computed entirely in advance: [T, 4, 4] target poses."""
+
+    def __init__(self, targets: np.ndarray) -> None:
+        self.targets = targets
+
+    def __len__(self) -> int:
+        return len(self.targets)
+
+    def target(self, k: int, env: ManipulationEnv) -> np.ndarray:
+        return self.targets[k]
+
+    def first_target(self) -> np.ndarray:
+        return self.targets[0]
+
+
+class Adapter(ABC):
+    """Builds a plan from a source segment.
+
+    src_targets: [T, 4, 4] source controller targets T_world_target; T_obj_src / T_obj_now: [4, 4] reference
+    object at the source segment's start and in the current scene (None for subtasks without an object).
+    """
+
+    @abstractmethod
+    def plan(self, src_targets: np.ndarray, T_obj_src: np.ndarray | None, T_obj_now: np.ndarray | None,
+             object_name: str | None) -> SegmentPlan: ...
+
+
+ADAPTERS: dict[str, Callable[..., Adapter]] = {}
+
+
+def register_adapter(name: str) -> Callable[[type[Adapter]], type[Adapter]]:
+    def deco(cls: type[Adapter]) -> type[Adapter]:
+        ADAPTERS[name] = cls
+        return cls
+
+    return deco
+
+
+def get_adapter(name: str, **kwargs: object) -> Adapter:
+    import mgtorch.adapt.replay  # noqa: F401  (registers)
+    import mgtorch.adapt.transform  # noqa: F401
+
+    if name not in ADAPTERS:
+        raise UnknownNameError(f"unknown adaptation method {name!r}; choose one of {sorted(ADAPTERS)}")
+    return ADAPTERS[name](**kwargs)

@@ -1,0 +1,90 @@
+"""Typed configuration of data generation (the schema Hydra composes `conf/generate.yaml` against)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from mgtorch.errors import ConfigError
+
+
+@dataclass
+class DatagenConfig:
+    """MimicGen's generation knobs (defaults from the paper's code; see shared/REFERENCE.md)."""
+
+    selection: str = "nearest_neighbor_object"  # random | nearest_neighbor_object | nearest_neighbor_robot_distance
+    nn_k: int = 3
+    select_pos_weight: float = 1.0
+    select_rot_weight: float = 1.0
+    select_src_per_subtask: bool = False
+    # per-subtask boundary offset ranges; null keeps the task's own (e.g. (10, 20), last (0, 0))
+    subtask_term_offset_range: list[list[int]] | None = None
+    num_interpolation_steps: int = 5
+    num_fixed_steps: int = 0
+    interpolate_from_last_target: bool = True  # False: from the measured end-effector pose
+    transit_noise: float = 0.0  # action noise during interpolation (0: none)
+    action_noise: float = 0.05  # Gaussian sigma on the 6 arm action dims
+    stop_on_success: bool = True
+    max_steps: int = 0  # per attempt; 0: the task's horizon
+
+    def __post_init__(self) -> None:
+        checks = {
+            "nn_k": self.nn_k >= 1,
+            "select_pos_weight": self.select_pos_weight >= 0,
+            "select_rot_weight": self.select_rot_weight >= 0,
+            "num_interpolation_steps": self.num_interpolation_steps >= 0,
+            "num_fixed_steps": self.num_fixed_steps >= 0,
+            "transit_noise": self.transit_noise >= 0,
+            "action_noise": 0 <= self.action_noise <= 1,
+            "max_steps": self.max_steps >= 0,
+        }
+        for key, ok in checks.items():
+            if not ok:
+                raise ConfigError(f"datagen.{key}={getattr(self, key)} is out of range")
+        if self.subtask_term_offset_range is not None:
+            for r in self.subtask_term_offset_range:
+                if len(r) != 2 or r[0] > r[1] or r[0] < 0:
+                    raise ConfigError(f"datagen.subtask_term_offset_range entries must be [lo, hi] with "
+                                      f"0 <= lo <= hi, got {r}")
+            if tuple(self.subtask_term_offset_range[-1]) != (0, 0):
+                raise ConfigError("datagen.subtask_term_offset_range: the last subtask's range must be [0, 0]")
+
+
+@dataclass
+class TaskConfig:
+    name: str = "stack"
+    variant: str = "D0"
+    perturb: str = "none"
+
+
+@dataclass
+class AdaptConfig:
+    name: str = "transform"
+
+
+@dataclass
+class GenerateConfig:
+    task: TaskConfig = field(default_factory=TaskConfig)
+    adapt: AdaptConfig = field(default_factory=AdaptConfig)
+    datagen: DatagenConfig = field(default_factory=DatagenConfig)
+    source: str = ""  # source HDF5; "" -> data/source/<task>_D0.hdf5, recorded if missing
+    num_source_demos: int = 10
+    num_demos: int = 100  # successes wanted (guarantee=True) or attempts (guarantee=False)
+    guarantee: bool = True
+    max_attempts: int = 0  # 0: 20 x num_demos
+    workers: int = 1
+    seed: int = 0
+    out: str = ""  # "" -> data/generated/<task>_<variant>_<adapt>
+    keep_failed: bool = False
+    resume: bool = False
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        checks = {
+            "num_source_demos": self.num_source_demos >= 1,
+            "num_demos": self.num_demos >= 1,
+            "max_attempts": self.max_attempts >= 0,
+            "workers": 1 <= self.workers <= 64,
+        }
+        for key, ok in checks.items():
+            if not ok:
+                raise ConfigError(f"{key}={getattr(self, key)} is out of range")

@@ -1,0 +1,136 @@
+"""One generation attempt: select sources, adapt each subtask segment, interpolate, execute with noise.
+
+Pure: takes an environment already reset to the new scene and returns the recorded trajectory and its outcome;
+the runner (mgtorch/datagen/runner.py) decides what to store.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from mgtorch.adapt.base import Adapter
+from mgtorch.datagen.config import DatagenConfig
+from mgtorch.datagen.selection import SelectionContext, get_selection
+from mgtorch.datagen.source import SourceDemo, offset_boundaries
+from mgtorch.demos.record import EpisodeRecorder
+from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.task import SubtaskSpec
+from mgtorch.errors import SimulationError
+from mgtorch.geometry import interpolate_poses
+
+
+@dataclass
+class AttemptResult:
+    success: bool
+    problematic: bool
+    failed_subtask: str | None  # first subtask whose termination signal never turned on, or the last one
+    src_demo_indices: list[int]
+    recorder: EpisodeRecorder | None
+    num_steps: int
+    error: str = ""
+    subtask_steps: list[int] = field(default_factory=list)
+
+
+def _subtask_specs(env: ManipulationEnv, cfg: DatagenConfig) -> tuple[SubtaskSpec, ...]:
+    specs = env.task.subtasks
+    if cfg.subtask_term_offset_range is None:
+        return specs
+    ranges = cfg.subtask_term_offset_range
+    if len(ranges) != len(specs):
+        from mgtorch.errors import ConfigError
+
+        raise ConfigError(f"datagen.subtask_term_offset_range has {len(ranges)} entries, task "
+                          f"{env.task.name!r} has {len(specs)} subtasks")
+    return tuple(SubtaskSpec(s.name, s.object_ref, s.term_signal, (int(r[0]), int(r[1])))
+                 for s, r in zip(specs, ranges, strict=True))
+
+
+def _select(env, sources, bounds, i, spec, cfg, rng, T_last) -> int:
+    starts = [b[i][0] for b in bounds]
+    ctx = SelectionContext(
+        src_object_poses=None if spec.object_ref is None else
+        np.stack([s.object_poses[spec.object_ref][st] for s, st in zip(sources, starts, strict=True)]),
+        cur_object_pose=None if spec.object_ref is None else env.object_pose(spec.object_ref),
+        src_eef_poses=np.stack([s.target_poses[st] for s, st in zip(sources, starts, strict=True)]),
+        cur_eef_pose=T_last, nn_k=cfg.nn_k, pos_weight=cfg.select_pos_weight, rot_weight=cfg.select_rot_weight)
+    return get_selection(cfg.selection)(ctx, rng)
+
+
+def generate_attempt(env: ManipulationEnv, sources: list[SourceDemo], adapter: Adapter, cfg: DatagenConfig,
+                     rng: np.random.Generator, record: bool = True) -> AttemptResult:
+    """Run one attempt in the scene `env` is in now. Never raises for simulator failures (problematic)."""
+    specs = _subtask_specs(env, cfg)
+    bounds = [offset_boundaries(s.bounds, specs, rng) for s in sources]
+    max_steps = cfg.max_steps or env.task.horizon
+    rec = EpisodeRecorder(env) if record else None
+    src_idx: list[int] = []
+    success = False
+    failed: str | None = None
+    steps = 0
+    subtask_steps: list[int] = []
+    T_last = env.last_target.copy() if cfg.interpolate_from_last_target else env.eef_pose()
+    chosen = -1
+    try:
+        for i, spec in enumerate(specs):
+            if i == 0 or cfg.select_src_per_subtask:
+                chosen = _select(env, sources, bounds, i, spec, cfg, rng, T_last)
+            src_idx.append(chosen)
+            src = sources[chosen]
+            start, end = bounds[chosen][i]
+            T_obj_src = None if spec.object_ref is None else src.object_poses[spec.object_ref][start]
+            T_obj_now = None if spec.object_ref is None else env.object_pose(spec.object_ref)
+            plan = adapter.plan(src.target_poses[start:end], T_obj_src, T_obj_now, spec.object_ref)
+            grip = src.gripper[start:end, 0]
+            # transit: interpolate from the last target (or measured pose) to the first adapted pose
+            if not cfg.interpolate_from_last_target:
+                T_last = env.eef_pose()
+            transit: list[np.ndarray] = []
+            if cfg.num_interpolation_steps > 0:
+                path = interpolate_poses(torch.from_numpy(T_last), torch.from_numpy(plan.first_target()),
+                                         cfg.num_interpolation_steps + 1).numpy()
+                transit = list(path[1:])
+            transit += [plan.first_target()] * cfg.num_fixed_steps
+            signal_seen = spec.term_signal is None
+            for T in transit:
+                _execute(env, rec, T, grip[0], cfg.transit_noise, rng)
+                steps += 1
+            for k in range(len(plan)):
+                T = plan.target(k, env)
+                succ = _execute(env, rec, T, grip[k], cfg.action_noise, rng)
+                steps += 1
+                success = success or succ
+                if not signal_seen and env.task.subtask_signals(env)[spec.term_signal]:
+                    signal_seen = True
+                if (success and cfg.stop_on_success) or steps >= max_steps:
+                    break
+            T_last = env.last_target.copy()
+            subtask_steps.append(steps)
+            if failed is None and not signal_seen:
+                failed = spec.name
+            if (success and cfg.stop_on_success) or steps >= max_steps:
+                break
+    except SimulationError as e:
+        return AttemptResult(False, True, None, src_idx, rec, steps, str(e), subtask_steps)
+    if not success and failed is None:
+        failed = specs[-1].name
+    return AttemptResult(success, False, None if success else failed, src_idx, rec, steps, "", subtask_steps)
+
+
+def _execute(env: ManipulationEnv, rec: EpisodeRecorder | None, T_target: np.ndarray, gripper: float,
+             noise: float, rng: np.random.Generator) -> bool:
+    """Delta action towards T_target from the measured pose, plus Gaussian noise, clipped; one env step."""
+    action = np.empty(7)
+    action[:6] = env.controller.target_to_delta(env.data, T_target[:3, 3], T_target[:3, :3])
+    if noise > 0:
+        action[:6] += rng.normal(0.0, noise, 6)
+    np.clip(action[:6], -1.0, 1.0, out=action[:6])
+    action[6] = gripper
+    if rec is not None:
+        rec.before_step()
+    _, _, succ, _ = env.step(action)
+    if rec is not None:
+        rec.after_step(action, succ)
+    return succ
