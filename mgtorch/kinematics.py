@@ -17,9 +17,9 @@ Two fixes to pytorch-kinematics 0.10.0 live here and only here:
 - its MJCF parser looks joint types up with MuJoCo's ``np.int32`` values in a dict keyed by ``mjtJoint``
   enums, which raises ``KeyError: np.int32(3)`` on current MuJoCo; ``patch_pk_joint_type_map`` swaps that dict
   for one keyed by plain ints.
-- the parser stores link offsets in float32 (a few 1e-7 m of error after nine links); the offsets, joint axes
-  and limits of the serial path are rewritten in float64 from the compiled ``MjModel`` before the chain is
-  flattened.
+- the parser stores link offsets in float32 (errors up to ~1e-6 in the grip site's rotation matrix); the
+  offsets and joint axes of the serial path are rewritten in float64 from the compiled ``MjModel`` before the
+  chain is flattened, and the joint limits are read from it.
 """
 
 from __future__ import annotations
@@ -295,7 +295,8 @@ class PandaKinematics(nn.Module):
         rotation vector of ``R_target R^T``) and the Levenberg-Marquardt damping of Sugihara (2011),
         ``lam^2 = |e|^2 / 2 + damping^2``: heavy far from the target, where the linearisation is poor, and
         vanishing near it, so the last iterations converge like Gauss-Newton even close to a singularity
-        (on random reachable targets this beats a fixed damping of 1e-2 at every start distance). Joints held
+        (on random reachable targets it converged more often than a fixed damping of 1e-2 or 1e-3 for start
+        perturbations of 0.1, 0.3 and 1 rad). Joints held
         at a limit that the step would push past are dropped and the step re-solved without them; the step is
         scaled so that no joint moves more than ``max_step`` rad, and ``q + dq`` is clamped to the limits.
         Stops early once every element is within ``pos_tol`` (m) and ``rot_tol`` (rad); pass ``None`` to

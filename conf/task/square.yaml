@@ -1,0 +1,3 @@
+name: square
+variant: D0
+perturb: none

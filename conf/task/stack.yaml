@@ -1,0 +1,3 @@
+name: stack
+variant: D0
+perturb: none

@@ -1,0 +1,36 @@
+"""Generate a dataset from a handful of source demos: `python generate.py` (see conf/generate.yaml)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import hydra
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+from mgtorch.cli import run_cli, to_typed
+from mgtorch.datagen.config import GenerateConfig
+from mgtorch.datagen.runner import resolve_paths, run_generation
+
+ConfigStore.instance().store(name="generate_schema", node=GenerateConfig)
+
+
+@hydra.main(config_path="conf", config_name="generate", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    def job() -> None:
+        gcfg = to_typed(cfg, GenerateConfig)
+        _, out = resolve_paths(gcfg)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+        stats = run_generation(gcfg)
+        print(json.dumps({k: stats[k] for k in ("success_rate", "num_success", "num_attempts",
+                                                 "num_problematic", "subtask_failures", "demos_per_min")}))
+        print(f"[mgtorch] demos: {stats['demo_file']}\n[mgtorch] stats: {Path(out) / 'stats.json'}\n"
+              f"[mgtorch] config: {Path(out) / 'config.yaml'}")
+
+    run_cli(job)
+
+
+if __name__ == "__main__":
+    main()

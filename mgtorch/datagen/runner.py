@@ -1,0 +1,212 @@
+"""The generation job: many attempts (optionally in worker processes), stored, counted, resumable.
+
+Determinism: attempt a always uses the scene seed and random stream derived from (seed, a), and results are
+consumed in attempt order, so `workers=N` writes exactly what one process writes for the same seed.
+Resume: every consumed attempt updates `progress.json` (atomic rename) after the demo files are flushed;
+`resume=true` continues from there, so a killed run neither loses nor duplicates a demo.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from mgtorch.adapt.base import get_adapter
+from mgtorch.data.robomimic_io import DatasetWriter, Episode, list_demos
+from mgtorch.datagen.config import GenerateConfig
+from mgtorch.datagen.generator import generate_attempt
+from mgtorch.datagen.source import load_source_demos
+from mgtorch.demos.record import record_source_demos
+from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.registry import get_task
+from mgtorch.errors import ConfigError, DatasetError
+
+
+@dataclass
+class Progress:
+    next_attempt: int = 0
+    num_success: int = 0
+    num_failures: int = 0
+    num_problematic: int = 0
+    subtask_failures: dict[str, int] = field(default_factory=dict)
+    lengths: list[int] = field(default_factory=list)
+    wall_time: float = 0.0
+
+
+def resolve_paths(cfg: GenerateConfig) -> tuple[Path, Path]:
+    source = Path(cfg.source or f"data/source/{cfg.task.name}_D0.hdf5")
+    out = Path(cfg.out or f"data/generated/{cfg.task.name}_{cfg.task.variant}_{cfg.adapt.name}")
+    return source, out
+
+
+def attempt_seed(seed: int, attempt: int) -> int:
+    return int(np.random.SeedSequence([seed, attempt]).generate_state(1)[0])
+
+
+# --- worker side ------------------------------------------------------------------------------------------------
+_W: dict = {}
+
+
+def _init_worker(cfg: GenerateConfig, source: str) -> None:
+    env = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant)
+    _W.update(cfg=cfg, env=env, sources=load_source_demos(source, env.task), adapter=get_adapter(cfg.adapt.name))
+
+
+def _run_attempt(a: int) -> tuple[int, bool, bool, str | None, list[int], Episode | None, int, str]:
+    cfg, env = _W["cfg"], _W["env"]
+    env.reset(seed=attempt_seed(cfg.seed, a))
+    rng = np.random.default_rng([cfg.seed, a, 7])
+    r = generate_attempt(env, _W["sources"], _W["adapter"], cfg.datagen, rng, record=True)
+    keep = r.success or cfg.keep_failed
+    ep = None
+    if keep and r.recorder is not None and len(r.recorder) > 0:
+        ep = r.recorder.episode({"src_demo_index": int(r.src_demo_indices[0]),
+                                 "src_demo_indices": np.asarray(r.src_demo_indices, dtype=np.int64),
+                                 "attempt": a, "failed_subtask": r.failed_subtask or ""})
+    return a, r.success, r.problematic, r.failed_subtask, r.src_demo_indices, ep, r.num_steps, r.error
+
+
+# --- main side --------------------------------------------------------------------------------------------------
+def _write_json(path: Path, obj: object) -> None:
+    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=2))
+    os.replace(tmp, path)
+
+
+def run_generation(cfg: GenerateConfig) -> dict:
+    """Generate demos as configured; returns the stats dict also written to `<out>/stats.json`."""
+    task = get_task(cfg.task.name, cfg.task.variant)
+    get_adapter(cfg.adapt.name)  # fail early on an unknown method
+    if cfg.task.perturb != "none":
+        raise ConfigError(f"task.perturb={cfg.task.perturb!r} is not available yet; use none")
+    source, out = resolve_paths(cfg)
+    if not source.exists():
+        if cfg.source:
+            raise DatasetError(f"source file {source} not found; give an existing robomimic HDF5 with "
+                               f"datagen_info (source=...) or leave source empty to record demos")
+        print(f"[mgtorch] no source demos at {source}: recording {cfg.num_source_demos} with the scripted "
+              f"demonstrator")
+        st = record_source_demos(cfg.task.name, "D0", cfg.num_source_demos, source, seed=cfg.seed,
+                                 progress=cfg.progress)
+        print(f"[mgtorch] recorded {st.num_demos} source demos in {st.num_attempts} attempts -> {source}")
+    sources = load_source_demos(source, task)
+    demo_path, failed_path, progress_path = out / "demo.hdf5", out / "demo_failed.hdf5", out / "progress.json"
+    if (demo_path.exists() or progress_path.exists()) and not cfg.resume:
+        raise ConfigError(f"{out} already holds a generation run; pass resume=true to continue it or choose "
+                          f"another out=")
+    out.mkdir(parents=True, exist_ok=True)
+    prog = Progress(**json.loads(progress_path.read_text())) if cfg.resume and progress_path.exists() \
+        else Progress()
+    env_args = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant).env_args()
+    extra = {"generator": "mgtorch", "adapt": cfg.adapt.name, "source": str(source), "seed": cfg.seed}
+    writer = DatasetWriter(demo_path, env_args, extra, resume=cfg.resume)
+    failed_writer = DatasetWriter(failed_path, env_args, extra, resume=cfg.resume) if cfg.keep_failed else None
+    _reconcile(prog, writer)
+    max_attempts = cfg.max_attempts or (20 * cfg.num_demos if cfg.guarantee else cfg.num_demos)
+    target = cfg.num_demos if cfg.guarantee else min(cfg.num_demos, max_attempts)
+
+    def done() -> bool:
+        return (prog.num_success >= target if cfg.guarantee else prog.next_attempt >= target) \
+            or prog.next_attempt >= max_attempts
+
+    bar = tqdm(total=target, initial=prog.num_success if cfg.guarantee else prog.next_attempt,
+               desc=f"generating {cfg.task.name} {cfg.task.variant} ({cfg.adapt.name})", disable=not cfg.progress,
+               unit="demo" if cfg.guarantee else "attempt")
+    t0 = time.perf_counter() - prog.wall_time
+    pool = None
+    try:
+        if cfg.workers > 1:
+            pool = mp.get_context("forkserver").Pool(cfg.workers, _init_worker, (cfg, str(source)))
+        else:
+            _init_worker(cfg, str(source))
+        while not done():
+            batch = range(prog.next_attempt, min(prog.next_attempt + 8 * cfg.workers, max_attempts))
+            results = pool.imap(_run_attempt, batch) if pool else map(_run_attempt, batch)
+            for a, success, problematic, failed_subtask, _src, ep, steps, _err in results:
+                if done():
+                    break
+                if success:
+                    writer.append(ep)
+                    prog.num_success += 1
+                    prog.lengths.append(steps)
+                elif problematic:
+                    prog.num_problematic += 1
+                else:
+                    prog.num_failures += 1
+                    key = failed_subtask or "unknown"
+                    prog.subtask_failures[key] = prog.subtask_failures.get(key, 0) + 1
+                    if failed_writer is not None and ep is not None:
+                        failed_writer.append(ep)
+                prog.next_attempt = a + 1
+                prog.wall_time = time.perf_counter() - t0
+                if failed_writer is not None:
+                    failed_writer.flush()
+                _write_json(progress_path, asdict(prog))
+                bar.n = prog.num_success if cfg.guarantee else prog.next_attempt
+                rate = prog.num_success / max(prog.wall_time, 1e-9) * 60
+                bar.set_postfix(success=prog.num_success, attempts=prog.next_attempt,
+                                rate=f"{prog.num_success / max(prog.next_attempt, 1):.0%}", per_min=f"{rate:.0f}")
+        if pool:
+            pool.close()
+    except BaseException:
+        if pool:
+            pool.terminate()
+        bar.close()
+        print(f"\n[mgtorch] interrupted after {prog.next_attempt} attempts; {prog.num_success} demos kept in "
+              f"{writer.partial_path}. Continue with the same command plus resume=true")
+        raise
+    finally:
+        if pool:
+            pool.join()
+    bar.close()
+    writer.close()
+    if failed_writer is not None:
+        failed_writer.close()
+    stats = _stats(prog, cfg, source, out)
+    _write_json(out / "stats.json", stats)
+    return stats
+
+
+def _reconcile(prog: Progress, writer: DatasetWriter) -> None:
+    """A kill between appending a demo and saving progress leaves a demo the progress file does not know."""
+    if writer.num_demos == prog.num_success:
+        return
+    if writer.num_demos < prog.num_success:
+        raise DatasetError(f"{writer.partial_path} holds {writer.num_demos} demos but progress.json counts "
+                           f"{prog.num_success}; the run directory is inconsistent: start a new out=")
+    import h5py
+
+    with h5py.File(writer.partial_path, "r") as f:
+        last = max(int(f[f"data/{n}"].attrs["attempt"]) for n in writer.demo_names)
+        lengths = [int(f[f"data/{n}"].attrs["num_samples"]) for n in writer.demo_names[prog.num_success:]]
+    prog.lengths += lengths
+    prog.num_success = writer.num_demos
+    prog.next_attempt = max(prog.next_attempt, last + 1)
+
+
+def _stats(prog: Progress, cfg: GenerateConfig, source: Path, out: Path) -> dict:
+    lengths = np.asarray(prog.lengths, dtype=np.float64)
+    n = prog.next_attempt
+    return {
+        "task": cfg.task.name, "variant": cfg.task.variant, "adapt": cfg.adapt.name,
+        "perturb": cfg.task.perturb, "selection": cfg.datagen.selection,
+        "success_rate": prog.num_success / max(n, 1),
+        "num_success": prog.num_success, "num_failures": prog.num_failures,
+        "num_problematic": prog.num_problematic, "num_attempts": n,
+        "ep_length_mean": float(lengths.mean()) if len(lengths) else 0.0,
+        "ep_length_std": float(lengths.std()) if len(lengths) else 0.0,
+        "ep_length_max": int(lengths.max()) if len(lengths) else 0,
+        "subtask_failures": prog.subtask_failures,
+        "wall_time_s": prog.wall_time,
+        "demos_per_min": prog.num_success / max(prog.wall_time, 1e-9) * 60,
+        "workers": cfg.workers, "seed": cfg.seed,
+        "source": str(source), "demo_file": str(out / "demo.hdf5"),
+        "num_demos_in_file": len(list_demos(out / "demo.hdf5")) if (out / "demo.hdf5").exists() else 0,
+    }
