@@ -74,7 +74,8 @@ def register_adapter(name: str) -> Callable[[type[Adapter]], type[Adapter]]:
 
 
 def get_adapter(name: str, **kwargs: object) -> Adapter:
-    import mgtorch.adapt.replay  # noqa: F401  (registers)
+    import mgtorch.adapt.dmp_adapter  # noqa: F401  (registers)
+    import mgtorch.adapt.replay  # noqa: F401
     import mgtorch.adapt.transform  # noqa: F401
 
     if name not in ADAPTERS:

@@ -24,6 +24,7 @@ class DatagenConfig:
     transit_noise: float = 0.0  # action noise during interpolation (0: none)
     action_noise: float = 0.05  # Gaussian sigma on the 6 arm action dims
     stop_on_success: bool = True
+    abort_on_constraint: bool = False  # abort as soon as a subtask's held object slips (DynaMimicGen)
     max_steps: int = 0  # per attempt; 0: the task's horizon
 
     def __post_init__(self) -> None:

@@ -44,7 +44,7 @@ def _subtask_specs(env: ManipulationEnv, cfg: DatagenConfig) -> tuple[SubtaskSpe
 
         raise ConfigError(f"datagen.subtask_term_offset_range has {len(ranges)} entries, task "
                           f"{env.task.name!r} has {len(specs)} subtasks")
-    return tuple(SubtaskSpec(s.name, s.object_ref, s.term_signal, (int(r[0]), int(r[1])))
+    return tuple(SubtaskSpec(s.name, s.object_ref, s.term_signal, (int(r[0]), int(r[1])), s.holds)
                  for s, r in zip(specs, ranges, strict=True))
 
 
@@ -104,6 +104,11 @@ def generate_attempt(env: ManipulationEnv, sources: list[SourceDemo], adapter: A
                 success = success or succ
                 if not signal_seen and env.task.subtask_signals(env)[spec.term_signal]:
                     signal_seen = True
+                if (cfg.abort_on_constraint and spec.holds and k >= 3 and grip[k] > 0
+                        and not env.is_grasping(spec.holds)):
+                    failed = spec.name  # the held object slipped: abort at once
+                    return AttemptResult(False, False, failed, src_idx, rec, steps, "constraint violated",
+                                         subtask_steps)
                 if (success and cfg.stop_on_success) or steps >= max_steps:
                     break
             T_last = env.last_target.copy()

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from mgtorch.adapt.base import get_adapter
@@ -55,7 +56,8 @@ _W: dict = {}
 
 
 def _init_worker(cfg: GenerateConfig, source: str) -> None:
-    env = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant)
+    torch.set_num_threads(1)  # attempts are parallel across processes; tiny tensor ops lose to thread hand-offs
+    env = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant, perturb=cfg.task.perturb)
     _W.update(cfg=cfg, env=env, sources=load_source_demos(source, env.task), adapter=get_adapter(cfg.adapt.name))
 
 
@@ -69,7 +71,8 @@ def _run_attempt(a: int) -> tuple[int, bool, bool, str | None, list[int], Episod
     if keep and r.recorder is not None and len(r.recorder) > 0:
         ep = r.recorder.episode({"src_demo_index": int(r.src_demo_indices[0]),
                                  "src_demo_indices": np.asarray(r.src_demo_indices, dtype=np.int64),
-                                 "attempt": a, "failed_subtask": r.failed_subtask or ""})
+                                 "attempt": a, "failed_subtask": r.failed_subtask or "",
+                                 "perturb_dir": env.perturb_dir.copy()})
     return a, r.success, r.problematic, r.failed_subtask, r.src_demo_indices, ep, r.num_steps, r.error
 
 
@@ -84,8 +87,6 @@ def run_generation(cfg: GenerateConfig) -> dict:
     """Generate demos as configured; returns the stats dict also written to `<out>/stats.json`."""
     task = get_task(cfg.task.name, cfg.task.variant)
     get_adapter(cfg.adapt.name)  # fail early on an unknown method
-    if cfg.task.perturb != "none":
-        raise ConfigError(f"task.perturb={cfg.task.perturb!r} is not available yet; use none")
     source, out = resolve_paths(cfg)
     if not source.exists():
         if cfg.source:
@@ -96,7 +97,7 @@ def run_generation(cfg: GenerateConfig) -> dict:
         st = record_source_demos(cfg.task.name, "D0", cfg.num_source_demos, source, seed=cfg.seed,
                                  progress=cfg.progress)
         print(f"[mgtorch] recorded {st.num_demos} source demos in {st.num_attempts} attempts -> {source}")
-    sources = load_source_demos(source, task)
+    load_source_demos(source, task)  # fail early on a malformed source file, before any output exists
     demo_path, failed_path, progress_path = out / "demo.hdf5", out / "demo_failed.hdf5", out / "progress.json"
     if (demo_path.exists() or progress_path.exists()) and not cfg.resume:
         raise ConfigError(f"{out} already holds a generation run; pass resume=true to continue it or choose "
@@ -104,7 +105,7 @@ def run_generation(cfg: GenerateConfig) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     prog = Progress(**json.loads(progress_path.read_text())) if cfg.resume and progress_path.exists() \
         else Progress()
-    env_args = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant).env_args()
+    env_args = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant, perturb=cfg.task.perturb).env_args()
     extra = {"generator": "mgtorch", "adapt": cfg.adapt.name, "source": str(source), "seed": cfg.seed}
     writer = DatasetWriter(demo_path, env_args, extra, resume=cfg.resume)
     failed_writer = DatasetWriter(failed_path, env_args, extra, resume=cfg.resume) if cfg.keep_failed else None

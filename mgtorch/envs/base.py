@@ -28,6 +28,7 @@ FINGER_JOINTS = ("finger_joint1", "finger_joint2")
 # robosuite's Panda init_qpos: gripper above the table centre, pointing down
 Q_HOME = np.array([0.0, np.pi / 16, 0.0, -np.pi / 2 - np.pi / 3, 0.0, np.pi - 0.2, np.pi / 4])
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+PERTURBATIONS = ("none", "dynamic")
 
 
 @dataclass
@@ -39,6 +40,12 @@ class EnvConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     control_hz: int = CONTROL_HZ
     home_noise: float = 0.02  # rad, uniform noise on the home joint angles at reset (robosuite's default)
+    # dynamic scenes: `dynamic` carries the task's perturb_object along a straight horizontal path in a random
+    # (seeded) direction at perturb_speed m per control step during control steps [start, end), while nothing
+    # holds it (DynaMimicGen's public code: 2.5 mm per step during the first half of a pick)
+    perturb: str = "none"
+    perturb_speed: float = 0.0025
+    perturb_window: tuple[int, int] = (5, 25)
 
     def __post_init__(self) -> None:
         if isinstance(self.controller, dict):
@@ -47,6 +54,10 @@ class EnvConfig:
             raise ConfigError(f"env.control_hz must be > 0, got {self.control_hz}")
         if self.home_noise < 0:
             raise ConfigError(f"env.home_noise must be >= 0, got {self.home_noise}")
+        if self.perturb not in PERTURBATIONS:
+            raise ConfigError(f"perturb={self.perturb!r} is unknown; choose one of {PERTURBATIONS}")
+        if self.perturb_speed < 0 or not 0 <= self.perturb_window[0] <= self.perturb_window[1]:
+            raise ConfigError("perturb_speed must be >= 0 and perturb_window = (start, end) with 0 <= start <= end")
 
 
 def quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
@@ -88,6 +99,8 @@ class ManipulationEnv:
         self.num_steps = 0
         self.last_target: np.ndarray = np.eye(4)
         self.last_gripper = -1.0
+        self.perturb_dir = np.zeros(2)
+        self._perturb_body = self.task.perturb_object if cfg.perturb == "dynamic" else ""
 
     # --- episode -----------------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, variant: str | None = None) -> dict[str, np.ndarray]:
@@ -103,6 +116,8 @@ class ManipulationEnv:
         d.qpos[self.arm_qpos] = Q_HOME + self.rng.uniform(-1, 1, 7) * self.cfg.home_noise
         d.qpos[self.finger_qpos] = self.cfg.controller.gripper_open
         self.task.sample_scene(self, self.rng, self.variant)
+        angle = self.rng.uniform(0, 2 * np.pi)  # drawn for every mode so perturb does not shift other draws
+        self.perturb_dir = np.array([np.cos(angle), np.sin(angle)]) if self._perturb_body else np.zeros(2)
         mujoco.mj_forward(m, d)
         p, R = self.controller.eef_pose(d)
         self.controller.set_target(d, p, R)
@@ -130,11 +145,23 @@ class ManipulationEnv:
         self.controller.set_gripper(self.data, gripper)
         self.last_target = pose_matrix(p_target, R_target)
         self.last_gripper = gripper
+        if self._perturb_body:
+            self._perturb()
         mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
         self._check_stable()
         self.num_steps += 1
         success = self.task.is_success(self)
         return self.observation(), float(success), success, {"success": success}
+
+    def _perturb(self) -> None:
+        """Carry the perturbed object one step along its path (kinematically, as if on a moving support)."""
+        start, end = self.cfg.perturb_window
+        if not start <= self.num_steps < end or self.is_grasping(self._perturb_body):
+            return
+        jid = self.model.body(self._perturb_body).jntadr[0]
+        adr = self.model.jnt_qposadr[jid]
+        step = self.perturb_dir * self.cfg.perturb_speed
+        self.data.qpos[adr:adr + 2] += step
 
     def _check_stable(self) -> None:
         d = self.data

@@ -24,12 +24,15 @@ class SubtaskSpec:
     object_ref: the object the end-effector motion is expressed against (None: replay untransformed).
     term_signal: name of the binary signal whose first 0->1 transition ends the subtask (None for the last).
     term_offset_range: random shift (steps) applied to the boundary at each generation attempt.
+    holds: the object that must stay grasped while the gripper is closed during this subtask (the subtask
+        constraint DMP generation aborts on, e.g. the cube slipped out of the fingers); None: no constraint.
     """
 
     name: str
     object_ref: str | None
     term_signal: str | None
     term_offset_range: tuple[int, int] = (0, 0)
+    holds: str | None = None
 
 
 class Task(ABC):
@@ -41,6 +44,7 @@ class Task(ABC):
     variants: tuple[str, ...] = ("D0",)
     subtasks: tuple[SubtaskSpec, ...] = ()
     horizon: int = 400  # control steps per episode for rollouts
+    perturb_object: str = ""  # the object `perturb=dynamic` moves (the first subtask's reference object)
 
     @abstractmethod
     def sample_scene(self, env: ManipulationEnv, rng: np.random.Generator, variant: str) -> None:

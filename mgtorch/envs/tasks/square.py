@@ -31,8 +31,9 @@ class Square(Task):
     variants = ("D0", "D1", "D2")
     subtasks = (
         SubtaskSpec("grasp", object_ref="nut", term_signal="grasp", term_offset_range=(10, 20)),
-        SubtaskSpec("insert", object_ref="peg", term_signal=None),
+        SubtaskSpec("insert", object_ref="peg", term_signal=None, holds="nut"),
     )
+    perturb_object = "nut"
     horizon = 500
 
     def sample_scene(self, env, rng: np.random.Generator, variant: str) -> None:

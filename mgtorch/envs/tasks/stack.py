@@ -42,8 +42,9 @@ class Stack(Task):
     variants = ("D0", "D1")
     subtasks = (
         SubtaskSpec("grasp", object_ref="cubeA", term_signal="grasp", term_offset_range=(10, 20)),
-        SubtaskSpec("place", object_ref="cubeB", term_signal=None),
+        SubtaskSpec("place", object_ref="cubeB", term_signal=None, holds="cubeA"),
     )
+    perturb_object = "cubeA"
     horizon = 400
 
     def sample_scene(self, env, rng: np.random.Generator, variant: str) -> None:
