@@ -203,11 +203,6 @@ def test_state_round_trip_and_replay(task: str, variant: str) -> None:
     np.testing.assert_array_equal(env.get_state(), mid)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "library bug: step()/reset() end on mj_step, which leaves site/body poses (and contacts) one physics "
-    "substep behind qpos; set_state() runs mj_forward, so the first step after it measures a different "
-    "eef pose than the original run did and the trajectories part (~1e-4). Remove this marker once "
-    "ManipulationEnv refreshes kinematics after stepping."))
 def test_replay_from_recorded_state_matches_original_run() -> None:
     """base.py promises that a state and the actions that follow it replay bit-for-bit."""
     env = make_env("stack", "D0")
@@ -290,7 +285,7 @@ def test_unknown_variant() -> None:
         make_env("stack", "D7")
     assert "D0" in str(e.value) and "D1" in str(e.value)
     env = make_env("stack")
-    with pytest.raises(ConfigError, match="no variant 'D2'") as e:
+    with pytest.raises(UnknownNameError, match="no variant 'D2'") as e:
         env.reset(seed=0, variant="D2")
     assert "D1" in str(e.value)
 

@@ -43,7 +43,8 @@ class Progress:
 
 def resolve_paths(cfg: GenerateConfig) -> tuple[Path, Path]:
     source = Path(cfg.source or f"data/source/{cfg.task.name}_D0.hdf5")
-    out = Path(cfg.out or f"data/generated/{cfg.task.name}_{cfg.task.variant}_{cfg.adapt.name}")
+    suffix = "" if cfg.task.perturb == "none" else f"_{cfg.task.perturb}"
+    out = Path(cfg.out or f"data/generated/{cfg.task.name}_{cfg.task.variant}_{cfg.adapt.name}{suffix}")
     return source, out
 
 

@@ -20,7 +20,7 @@ import numpy as np
 from mgtorch.envs.controller import ControllerConfig, OSCController
 from mgtorch.envs.registry import get_task
 from mgtorch.envs.task import Task
-from mgtorch.errors import ConfigError, SimulationError
+from mgtorch.errors import ConfigError, SimulationError, UnknownNameError
 
 CONTROL_HZ = 20
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
@@ -75,7 +75,12 @@ class ManipulationEnv:
     """A task's scene with the Panda, its controller and the bookkeeping generation needs (`datagen_info`)."""
 
     def __init__(self, cfg: EnvConfig | None = None, **overrides: object) -> None:
-        cfg = cfg or EnvConfig(**overrides)  # type: ignore[arg-type]
+        if cfg is None:
+            try:
+                cfg = EnvConfig(**overrides)  # type: ignore[arg-type]
+            except TypeError as e:
+                raise ConfigError(f"unknown environment option: {e}; valid options are "
+                                  f"{list(EnvConfig.__dataclass_fields__)}") from None
         self.cfg = cfg
         self.task: Task = get_task(cfg.task, cfg.variant)
         self.variant = cfg.variant
@@ -107,7 +112,7 @@ class ManipulationEnv:
         """Sample a new scene from the variant's reset distribution; `seed` makes it reproducible."""
         if variant is not None:
             if variant not in self.task.variants:
-                raise ConfigError(f"task {self.task.name!r} has no variant {variant!r}; "
+                raise UnknownNameError(f"task {self.task.name!r} has no variant {variant!r}; "
                                   f"its variants are {list(self.task.variants)}")
             self.variant = variant
         self.rng = np.random.default_rng(seed)
@@ -126,6 +131,7 @@ class ManipulationEnv:
         self.last_gripper = -1.0
         # let the objects settle on the table before the episode starts
         mujoco.mj_step(m, d, nstep=50)
+        mujoco.mj_forward(m, d)
         self._check_stable()
         self.num_steps = 0
         return self.observation()
@@ -148,6 +154,9 @@ class ManipulationEnv:
         if self._perturb_body:
             self._perturb()
         mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+        # mj_step leaves positions and contacts at the pre-step state; refresh them so observations, success
+        # and the next measured pose see the state that set_state(get_state()) would reproduce
+        mujoco.mj_forward(self.model, self.data)
         self._check_stable()
         self.num_steps += 1
         success = self.task.is_success(self)

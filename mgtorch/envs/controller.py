@@ -145,5 +145,5 @@ class OSCController:
         J = np.vstack([self._jacp[:, self.dof_ids], self._jacr[:, self.dof_ids]])
         q = data.qpos[self.dof_ids]
         tau0 = self.cfg.kp_null * (self.q_home - q)
-        N = np.eye(len(self.dof_ids)) - np.linalg.pinv(J) @ J
-        data.qfrc_applied[self.dof_ids] = N.T @ tau0
+        # N^T tau0 with N = I - J^+ J and J^+ = J^T (J J^T)^-1: one 6x6 solve instead of an SVD
+        data.qfrc_applied[self.dof_ids] = tau0 - J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), J @ tau0)
