@@ -1,0 +1,32 @@
+"""Imitation policies: bc, bc_rnn (GMM head), diffusion. Importing this package fills the registry."""
+
+from models import bc, bc_rnn, diffusion  # noqa: F401  (each module registers its policy)
+from models.base import PolicyBase, PolicyConfig
+from models.bc import BCConfig, BCPolicy
+from models.bc_rnn import BCRNNConfig, BCRNNPolicy
+from models.checkpoint import CheckpointError, load_policy, save_policy
+from models.diffusion import DiffusionConfig, DiffusionPolicy
+from models.normalizer import Normalizer
+from models.optim import lr_lambda, make_optimizer
+from models.registry import POLICIES, make_config, make_policy, register_policy
+
+__all__ = [
+    "POLICIES",
+    "BCConfig",
+    "BCPolicy",
+    "BCRNNConfig",
+    "BCRNNPolicy",
+    "CheckpointError",
+    "DiffusionConfig",
+    "DiffusionPolicy",
+    "Normalizer",
+    "PolicyBase",
+    "PolicyConfig",
+    "load_policy",
+    "lr_lambda",
+    "make_config",
+    "make_optimizer",
+    "make_policy",
+    "register_policy",
+    "save_policy",
+]

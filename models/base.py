@@ -1,0 +1,191 @@
+"""The policy interface every registered policy implements, and the config fields they share.
+
+Batch layout (what a training dataset hands to ``compute_loss``)::
+
+    batch["obs"]:     [B, T_obs, obs_dim] float, raw dataset units (the policy normalises internally)
+    batch["actions"]: [B, T,     action_dim] float, raw dataset units (robomimic actions lie in [-1, 1])
+
+A dataset reads the window it must sample from the config alone:
+
+* ``cfg.seq_len``     -- consecutive steps per sample (``T`` above, also for ``obs``),
+* ``cfg.n_obs_steps`` -- how many leading observation steps of the window the policy reads,
+* ``cfg.pad_before`` / ``cfg.pad_after`` -- how many steps a window may hang over the start / end of a
+  demonstration (filled by repeating the first / last step), as robomimic's ``SequenceDataset`` and
+  diffusion_policy's ``SequenceSampler`` do.
+
+Closed loop, a rollout calls ``reset()`` at the start of every episode and then ``act(obs)`` once per control
+step; the policy keeps its own RNN state, observation history and action-chunk queue. After every optimiser
+step the trainer calls ``after_optimizer_step()`` (EMA update for diffusion, no-op otherwise).
+
+The observation and action :class:`~models.normalizer.Normalizer` live on the policy next to (not inside) the
+network, so ``policy.state_dict()`` alone is enough to roll a checkpoint out.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from typing import Any, TypeVar
+
+import torch
+from torch import nn
+
+from mgtorch.errors import ConfigError, DatasetError
+from models.normalizer import NORM_MODES, Normalizer
+
+OPTIMIZERS = ("adam", "adamw")
+LR_SCHEDULES = ("constant", "cosine")
+# Heads are tanh-bounded, so the action normaliser must map the data into [-1, 1] (or leave it there).
+ACTION_NORM_MODES = ("min_max", "identity")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Config validation helpers: every message names the dataclass and the field.
+
+
+def _fail(cfg: Any, name: str, what: str) -> None:
+    raise ConfigError(f"{type(cfg).__name__}.{name} {what}, got {getattr(cfg, name)!r}")
+
+
+def check_int(cfg: Any, name: str, low: int = 1) -> None:
+    value = getattr(cfg, name)
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        _fail(cfg, name, f"must be an integer >= {low}")
+
+
+def check_float(cfg: Any, name: str, low: float = 0.0, high: float = float("inf"), low_open: bool = False) -> None:
+    value = getattr(cfg, name)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        _fail(cfg, name, "must be a number")
+    if value < low or value > high or (low_open and value == low):
+        bracket = "(" if low_open else "["
+        _fail(cfg, name, f"must lie in {bracket}{low}, {high}]")
+
+
+def check_choice(cfg: Any, name: str, choices: Sequence[str]) -> None:
+    if getattr(cfg, name) not in choices:
+        _fail(cfg, name, f"must be one of {list(choices)}")
+
+
+def check_int_tuple(cfg: Any, name: str) -> None:
+    """Coerce a sequence (list, Hydra ListConfig) to a non-empty tuple of positive ints, in place."""
+    value = getattr(cfg, name)
+    try:
+        value = tuple(value)
+    except TypeError:
+        value = ()
+    if (
+        not value
+        or isinstance(getattr(cfg, name), str)
+        or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in value)
+    ):
+        _fail(cfg, name, "must be a non-empty sequence of positive integers")
+    setattr(cfg, name, value)
+
+
+@dataclasses.dataclass
+class PolicyConfig:
+    """Fields every policy config has: optimisation and normalisation settings.
+
+    Concrete configs add their network sizes and set ``seq_len`` / ``n_obs_steps`` (fields or properties).
+    """
+
+    lr: float = 1e-4
+    optimizer: str = "adam"
+    weight_decay: float = 0.0
+    betas: tuple[float, float] = (0.9, 0.999)
+    lr_schedule: str = "constant"
+    lr_warmup_steps: int = 0
+    obs_norm: str = "mean_std"
+    action_norm: str = "min_max"
+
+    def __post_init__(self) -> None:
+        check_float(self, "lr", 0.0, 1.0, low_open=True)
+        check_choice(self, "optimizer", OPTIMIZERS)
+        check_float(self, "weight_decay", 0.0, 1.0)
+        self.betas = tuple(self.betas)
+        if len(self.betas) != 2 or not all(isinstance(b, int | float) and 0.0 <= b < 1.0 for b in self.betas):
+            _fail(self, "betas", "must be two numbers in [0, 1)")
+        check_choice(self, "lr_schedule", LR_SCHEDULES)
+        check_int(self, "lr_warmup_steps", low=0)
+        check_choice(self, "obs_norm", NORM_MODES)
+        check_choice(self, "action_norm", ACTION_NORM_MODES)
+
+    # Window defaults (robomimic SequenceDataset: no frame stacking, sequences padded at the end).
+    @property
+    def pad_before(self) -> int:
+        return 0
+
+    @property
+    def pad_after(self) -> int:
+        return self.seq_len - 1  # type: ignore[attr-defined]
+
+
+C = TypeVar("C", bound=PolicyConfig)
+
+
+def config_from_dict(config_cls: type[C], values: dict[str, Any]) -> C:
+    """Build ``config_cls(**values)``; an unknown key raises :class:`ConfigError` naming it."""
+    known = {f.name for f in dataclasses.fields(config_cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ConfigError(f"unknown key(s) {unknown} for {config_cls.__name__}; known keys are {sorted(known)}")
+    return config_cls(**values)
+
+
+class PolicyBase(nn.Module, ABC):
+    """A policy: normalisers + a network composed of encoder, backbone and head.
+
+    Subclasses implement ``compute_loss``, ``reset`` and ``act``; see the module docstring for shapes.
+    """
+
+    cfg: PolicyConfig
+
+    def __init__(self, cfg: PolicyConfig, obs_dim: int, action_dim: int) -> None:
+        super().__init__()
+        if obs_dim < 1 or action_dim < 1:
+            raise ConfigError(f"obs_dim and action_dim must be >= 1, got {obs_dim} and {action_dim}")
+        self.cfg = cfg
+        self.obs_dim = obs_dim
+        self.action_dim = action_dim
+        self.obs_normalizer = Normalizer(obs_dim, cfg.obs_norm)
+        self.action_normalizer = Normalizer(action_dim, cfg.action_norm)
+
+    # --- the interface -------------------------------------------------------------------------------
+    @abstractmethod
+    def compute_loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Training loss of a batch (module docstring layout); returns ``{"loss": scalar, ...}``."""
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Forget the episode: RNN state, observation history, queued actions."""
+
+    @abstractmethod
+    def act(self, obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """One closed-loop step: ``obs [B, obs_dim]`` (raw) -> ``actions [B, action_dim]`` (raw, in range)."""
+
+    def after_optimizer_step(self) -> None:
+        """Called by the trainer after every ``optimizer.step()``; e.g. updates EMA weights."""
+
+    # --- shared helpers ------------------------------------------------------------------------------
+    def fit_normalizers(self, obs: torch.Tensor, actions: torch.Tensor) -> None:
+        """Fit both normalisers on dataset tensors ``obs [..., obs_dim]``, ``actions [..., action_dim]``."""
+        self.obs_normalizer.fit(obs)
+        self.action_normalizer.fit(actions)
+
+    def _normalized_batch(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        obs, actions = batch["obs"], batch["actions"]
+        if obs.ndim != 3 or obs.shape[-1] != self.obs_dim:
+            raise DatasetError(f"batch['obs'] must be [B, T, {self.obs_dim}], got {list(obs.shape)}")
+        if actions.ndim != 3 or actions.shape[-1] != self.action_dim:
+            raise DatasetError(f"batch['actions'] must be [B, T, {self.action_dim}], got {list(actions.shape)}")
+        return self.obs_normalizer.normalize(obs), self.action_normalizer.normalize(actions)
+
+    def _check_obs(self, obs: torch.Tensor) -> None:
+        if obs.ndim != 2 or obs.shape[-1] != self.obs_dim:
+            raise DatasetError(f"act() takes obs [B, {self.obs_dim}], got {list(obs.shape)}")
+
+    def _to_action(self, normalized: torch.Tensor) -> torch.Tensor:
+        # Clamp before unnormalising so that min/max actions stay inside the range seen in the data.
+        return self.action_normalizer.unnormalize(normalized.clamp(-1.0, 1.0))

@@ -1,0 +1,59 @@
+"""The policy registry: a plain dict filled by a decorator next to each policy class.
+
+``models/__init__.py`` imports every policy module, so importing anything from ``models`` fills the dict.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from typing import Any, NamedTuple
+
+from mgtorch.errors import ConfigError, UnknownNameError
+from models.base import PolicyBase, PolicyConfig, config_from_dict
+
+
+class PolicySpec(NamedTuple):
+    config_cls: type[PolicyConfig]
+    policy_cls: type[PolicyBase]
+
+
+POLICIES: dict[str, PolicySpec] = {}
+
+
+def register_policy(name: str, config_cls: type[PolicyConfig]) -> Callable[[type[PolicyBase]], type[PolicyBase]]:
+    """Class decorator: ``@register_policy("bc", BCConfig)`` above ``class BCPolicy(PolicyBase)``."""
+
+    def decorate(policy_cls: type[PolicyBase]) -> type[PolicyBase]:
+        if name in POLICIES:
+            raise ValueError(f"policy {name!r} is registered twice")
+        POLICIES[name] = PolicySpec(config_cls, policy_cls)
+        return policy_cls
+
+    return decorate
+
+
+def get_spec(name: str) -> PolicySpec:
+    if name not in POLICIES:
+        raise UnknownNameError(f"unknown policy {name!r}; known policies are {sorted(POLICIES)}")
+    return POLICIES[name]
+
+
+def make_config(name: str, cfg: PolicyConfig | Mapping[str, Any] | None = None) -> PolicyConfig:
+    """The config of policy ``name`` from a config instance, a mapping of overrides, or None (defaults)."""
+    config_cls = get_spec(name).config_cls
+    if cfg is None:
+        return config_cls()
+    if isinstance(cfg, config_cls):
+        return cfg
+    if dataclasses.is_dataclass(cfg):
+        raise ConfigError(f"policy {name!r} takes a {config_cls.__name__}, got a {type(cfg).__name__}")
+    if isinstance(cfg, Mapping):
+        return config_from_dict(config_cls, dict(cfg))
+    raise ConfigError(f"policy {name!r} takes a {config_cls.__name__} or a mapping, got {type(cfg).__name__}")
+
+
+def make_policy(name: str, cfg: PolicyConfig | Mapping[str, Any] | None, obs_dim: int, action_dim: int) -> PolicyBase:
+    """Build the registered policy ``name`` for flat observations ``[obs_dim]``, actions ``[action_dim]``."""
+    spec = get_spec(name)
+    return spec.policy_cls(make_config(name, cfg), obs_dim, action_dim)

@@ -1,0 +1,286 @@
+"""Tests of models/: every registered policy trains, acts, round-trips a checkpoint; GMM math; normaliser."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+import torch
+from torch import distributions as D
+
+from mgtorch.errors import ConfigError, DatasetError, UnknownNameError
+from models import (
+    POLICIES,
+    BCConfig,
+    BCRNNConfig,
+    CheckpointError,
+    DiffusionConfig,
+    Normalizer,
+    load_policy,
+    make_config,
+    make_optimizer,
+    make_policy,
+    save_policy,
+)
+from models.ema import EMA
+from models.gmm import GMMHead, gmm_log_prob, gmm_sample
+from models.optim import lr_lambda
+from models.unet1d import ConditionalUnet1D
+
+OBS_DIM, ACTION_DIM = 6, 3
+EPISODES, EPISODE_LEN = 32, 40
+
+# Per-policy overrides that keep the loop fast; a policy missing here trains with its defaults.
+FAST: dict[str, dict] = {
+    "bc": {"lr": 1e-3},
+    "bc_rnn": {"lr": 1e-3},
+    "diffusion": {
+        "horizon": 8,
+        "n_obs_steps": 2,
+        "n_action_steps": 4,
+        "down_dims": (32, 64),
+        "diffusion_step_embed_dim": 32,
+        "num_inference_steps": 4,
+        "lr": 1e-3,
+    },
+}
+# Every registered policy, plus compositions worth checking (BC with the GMM head is BC-GMM).
+CASES = [(name, FAST.get(name, {})) for name in sorted(POLICIES)] + [("bc", {"lr": 1e-3, "head": "gmm"})]
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """These networks are tiny: one intra-op thread is as fast, and on a busy 2-core runner two OpenMP
+    threads competing with other processes made the training loop ~10x slower (measured 55 s vs 6 s)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def _episodes() -> tuple[torch.Tensor, torch.Tensor]:
+    """Smooth random-walk observations ``[E, L, obs]`` and actions ``tanh(W obs + b) [E, L, A]``."""
+    g = torch.Generator().manual_seed(0)
+    start = torch.randn(EPISODES, 1, OBS_DIM, generator=g)
+    obs = start + 0.1 * torch.randn(EPISODES, EPISODE_LEN, OBS_DIM, generator=g).cumsum(1)
+    weight = torch.randn(OBS_DIM, ACTION_DIM, generator=g) / math.sqrt(OBS_DIM)
+    actions = 0.9 * torch.tanh(obs @ weight + 0.1)
+    return obs, actions
+
+
+def _batch(obs: torch.Tensor, actions: torch.Tensor, seq_len: int, size: int, g: torch.Generator) -> dict:
+    episode = torch.randint(0, EPISODES, (size,), generator=g)
+    start = torch.randint(0, EPISODE_LEN - seq_len + 1, (size,), generator=g)
+    steps = start[:, None] + torch.arange(seq_len)
+    return {"obs": obs[episode[:, None], steps], "actions": actions[episode[:, None], steps]}
+
+
+def _rollout(policy, obs: torch.Tensor, steps: int) -> torch.Tensor:
+    """Closed-loop-style calls over ``obs [B, L, obs]``; returns ``[steps, B, A]``."""
+    policy.eval()
+    policy.reset()
+    torch.manual_seed(123)
+    return torch.stack([policy.act(obs[:, t]) for t in range(steps)])
+
+
+@pytest.mark.parametrize(("name", "overrides"), CASES, ids=[f"{n}-{i}" for i, (n, _) in enumerate(CASES)])
+def test_every_policy_trains_acts_and_round_trips(name: str, overrides: dict, tmp_path) -> None:
+    torch.manual_seed(0)
+    obs, actions = _episodes()
+    policy = make_policy(name, overrides, OBS_DIM, ACTION_DIM)
+    cfg = policy.cfg
+    policy.fit_normalizers(obs, actions)
+    optimizer = make_optimizer(policy)
+    g = torch.Generator().manual_seed(1)
+    losses = []
+    policy.train()
+    for _ in range(40):
+        loss = policy.compute_loss(_batch(obs, actions, cfg.seq_len, 64, g))["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        policy.after_optimizer_step()
+        losses.append(loss.item())
+    assert all(math.isfinite(v) for v in losses)
+    assert sum(losses[-5:]) / 5 < sum(losses[:5]) / 5, losses
+
+    steps = 2 * cfg.seq_len + 3  # crosses RNN resets and refills of the action queue
+    out = _rollout(policy, obs[:4], steps)
+    assert out.shape == (steps, 4, ACTION_DIM)
+    assert torch.isfinite(out).all() and out.abs().max() <= 1.0
+
+    path = save_policy(tmp_path / "ckpt" / "policy.pt", name, cfg, policy, extra={"epoch": 3})
+    assert [p.name for p in path.parent.iterdir()] == ["policy.pt"]  # no temporary file left behind
+    loaded, meta = load_policy(path)
+    assert meta["name"] == name and meta["extra"] == {"epoch": 3}
+    assert dataclasses.asdict(loaded.cfg) == dataclasses.asdict(cfg)
+    assert torch.equal(_rollout(loaded, obs[:4], steps), _rollout(policy, obs[:4], steps))
+
+
+def test_window_fields_tell_the_dataset_what_to_sample() -> None:
+    assert (BCConfig().seq_len, BCConfig().pad_before, BCConfig().pad_after) == (1, 0, 0)
+    rnn = BCRNNConfig()
+    assert (rnn.seq_len, rnn.n_obs_steps, rnn.pad_before, rnn.pad_after) == (10, 10, 0, 9)
+    dp = DiffusionConfig()
+    assert (dp.seq_len, dp.n_obs_steps, dp.pad_before, dp.pad_after) == (16, 2, 1, 7)
+
+
+def test_batch_of_wrong_length_is_a_dataset_error() -> None:
+    policy = make_policy("diffusion", FAST["diffusion"], OBS_DIM, ACTION_DIM)
+    with pytest.raises(DatasetError, match="seq_len"):
+        policy.compute_loss({"obs": torch.zeros(2, 3, OBS_DIM), "actions": torch.zeros(2, 3, ACTION_DIM)})
+
+
+def test_gmm_log_prob_matches_torch_distributions() -> None:
+    g = torch.Generator().manual_seed(0)
+    batch, k, a = (4, 3), 5, 7
+    means = torch.randn(*batch, k, a, generator=g, dtype=torch.float64)
+    scales = torch.rand(*batch, k, a, generator=g, dtype=torch.float64) + 0.05
+    logits = torch.randn(*batch, k, generator=g, dtype=torch.float64)
+    x = torch.randn(*batch, a, generator=g, dtype=torch.float64)
+    reference = D.MixtureSameFamily(D.Categorical(logits=logits), D.Independent(D.Normal(means, scales), 1))
+    torch.testing.assert_close(gmm_log_prob(means, scales, logits, x), reference.log_prob(x), atol=1e-5, rtol=0)
+
+    head = GMMHead(11, a, num_modes=k).double()
+    features = torch.randn(*batch, 11, generator=g, dtype=torch.float64)
+    m, s, lg = head(features)
+    assert m.abs().max() < 1 and s.min() > head.min_std
+    reference = D.MixtureSameFamily(D.Categorical(logits=lg), D.Independent(D.Normal(m, s), 1))
+    torch.testing.assert_close(head.log_prob(features, x), reference.log_prob(x), atol=1e-5, rtol=0)
+
+
+def test_gmm_sampling_modes() -> None:
+    means = torch.tensor([[[0.5, -0.5], [-0.3, 0.2]]])  # [1, K=2, A=2]
+    scales = torch.full_like(means, 0.2)
+    logits = torch.tensor([[3.0, 0.0]])
+    assert torch.equal(gmm_sample(means, scales, logits, mode="argmax"), means[:, 0])
+    g = torch.Generator().manual_seed(0)
+    low = gmm_sample(means.expand(4000, 2, 2), scales.expand(4000, 2, 2), logits.expand(4000, 2), "low_noise", g)
+    distance = (low[:, None] - means).abs().amax(-1).min(-1).values
+    assert distance.max() < 1e-3  # every low-noise draw sits on one of the means
+    frac_first = ((low - means[:, 0]).abs().amax(-1) < 1e-3).float().mean()
+    assert abs(frac_first - torch.softmax(logits, -1)[0, 0]) < 0.03
+    one = gmm_sample(
+        means[:, :1].expand(4000, 1, 2),
+        scales[:, :1].expand(4000, 1, 2),
+        logits[:, :1].expand(4000, 1),
+        "sample",
+        g,
+    )
+    torch.testing.assert_close(one.mean(0), means[0, 0], atol=0.02, rtol=0)
+    torch.testing.assert_close(one.std(0), scales[0, 0], atol=0.02, rtol=0)
+
+
+@pytest.mark.parametrize("mode", ["min_max", "mean_std", "identity"])
+def test_normalizer_round_trip_and_state_dict(mode: str) -> None:
+    g = torch.Generator().manual_seed(0)
+    data = torch.randn(50, 7, 4, generator=g, dtype=torch.float64) * torch.tensor([1.0, 5.0, 0.1, 0.0]) + 3.0
+    norm = Normalizer(4, mode).double().fit(data)
+    y = norm.normalize(data)
+    torch.testing.assert_close(norm.unnormalize(y), data)
+    flat = y.reshape(-1, 4)
+    if mode == "min_max":
+        torch.testing.assert_close(flat[:, :3].amin(0), -torch.ones(3, dtype=torch.float64))
+        torch.testing.assert_close(flat[:, :3].amax(0), torch.ones(3, dtype=torch.float64))
+        assert torch.all(flat[:, 3] == 0)  # a constant dimension maps to the centre
+    elif mode == "mean_std":
+        torch.testing.assert_close(flat[:, :3].mean(0), torch.zeros(3, dtype=torch.float64))
+        torch.testing.assert_close(flat[:, :3].std(0, unbiased=False), torch.ones(3, dtype=torch.float64))
+        assert torch.all(flat[:, 3] == 0)
+    else:
+        torch.testing.assert_close(y, data)
+    restored = Normalizer(4, mode).double()
+    assert not restored.fitted
+    restored.load_state_dict(norm.state_dict())
+    assert restored.fitted
+    torch.testing.assert_close(restored.normalize(data), y)
+
+
+def test_normalizer_rejects_bad_data() -> None:
+    with pytest.raises(DatasetError):
+        Normalizer(3).fit(torch.tensor([[0.0, float("nan"), 1.0]]))
+    with pytest.raises(DatasetError):
+        Normalizer(3).fit(torch.zeros(5, 2))
+
+
+@pytest.mark.parametrize(
+    ("config_cls", "kwargs", "field"),
+    [
+        (BCConfig, {"hidden_dims": ()}, "hidden_dims"),
+        (BCConfig, {"hidden_dims": (64, 0)}, "hidden_dims"),
+        (BCConfig, {"head": "flow"}, "head"),
+        (BCConfig, {"lr": 0.0}, "lr"),
+        (BCConfig, {"action_norm": "mean_std"}, "action_norm"),
+        (BCRNNConfig, {"seq_len": 0}, "seq_len"),
+        (BCRNNConfig, {"gmm_num_modes": 0}, "gmm_num_modes"),
+        (BCRNNConfig, {"gmm_min_std": -1.0}, "gmm_min_std"),
+        (BCRNNConfig, {"rnn_dropout": 1.5}, "rnn_dropout"),
+        (DiffusionConfig, {"horizon": 15}, "horizon"),
+        (DiffusionConfig, {"n_action_steps": 16}, "n_action_steps"),
+        (DiffusionConfig, {"kernel_size": 4}, "kernel_size"),
+        (DiffusionConfig, {"down_dims": (60, 120)}, "down_dims"),
+        (DiffusionConfig, {"num_inference_steps": 200}, "num_inference_steps"),
+        (DiffusionConfig, {"inference_scheduler": "euler"}, "inference_scheduler"),
+        (DiffusionConfig, {"ema_max_decay": 1.5}, "ema_max_decay"),
+    ],
+)
+def test_config_validation_names_the_field(config_cls: type, kwargs: dict, field: str) -> None:
+    with pytest.raises(ConfigError, match=field):
+        config_cls(**kwargs)
+
+
+def test_config_from_mapping() -> None:
+    cfg = make_config("diffusion", {"down_dims": [64, 128, 256]})  # Hydra / JSON hand over lists
+    assert cfg.down_dims == (64, 128, 256)
+    with pytest.raises(ConfigError, match="hidden_size"):
+        make_policy("bc_rnn", {"hidden_size": 10}, OBS_DIM, ACTION_DIM)
+    with pytest.raises(ConfigError, match="BCConfig"):
+        make_policy("bc", BCRNNConfig(), OBS_DIM, ACTION_DIM)
+
+
+def test_unknown_policy_lists_known_names() -> None:
+    with pytest.raises(UnknownNameError) as info:
+        make_policy("transformer_xl", None, OBS_DIM, ACTION_DIM)
+    assert all(name in str(info.value) for name in POLICIES)
+
+
+def test_missing_checkpoint_is_a_checkpoint_error(tmp_path) -> None:
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        load_policy(tmp_path / "absent.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError):
+        load_policy(tmp_path / "junk.pt")
+
+
+def test_unet_shapes_and_time_conditioning() -> None:
+    torch.manual_seed(0)
+    net = ConditionalUnet1D(3, 10, step_embed_dim=16, down_dims=(16, 32, 64), kernel_size=5, n_groups=8)
+    x, cond = torch.randn(2, 16, 3), torch.randn(2, 10)
+    out = net(x, torch.tensor([0, 50]), cond)
+    assert out.shape == x.shape
+    assert not torch.allclose(net(x, 1, cond), net(x, 90, cond))  # the step embedding reaches the output
+    assert not torch.allclose(net(x, 1, cond), net(x, 1, cond + 1.0))  # so does the global condition
+
+
+def test_ema_decay_schedule_and_convergence() -> None:
+    model = torch.nn.Linear(2, 2)
+    ema = EMA(model, power=0.75, max_decay=0.9999)
+    assert ema.decay() == 0.0
+    with torch.no_grad():
+        model.weight.fill_(1.0)
+    ema.update(model)  # first update copies
+    torch.testing.assert_close(ema.model.weight, model.weight)
+    assert ema.decay() == pytest.approx(1 - 2**-0.75)
+    assert not any(p.requires_grad for p in ema.model.parameters())
+    ema.num_updates.fill_(10_000)
+    assert ema.decay() == pytest.approx(1 - 10_001**-0.75)
+    ema.num_updates.fill_(10**9)
+    assert ema.decay() == 0.9999
+
+
+def test_lr_schedule_warms_up_then_decays() -> None:
+    factor = lr_lambda(DiffusionConfig(lr_warmup_steps=10), total_steps=110)
+    assert factor(0) == pytest.approx(0.1) and factor(9) == pytest.approx(1.0)
+    assert factor(60) == pytest.approx(0.5) and factor(110) == pytest.approx(0.0)
+    assert lr_lambda(BCConfig(), 100)(50) == 1.0
