@@ -1,0 +1,421 @@
+"""The generation pipeline below the job: segmentation, boundary offsets, source selection, source loading,
+config validation and one generation attempt (mgtorch/datagen/{source,selection,config,generator}.py).
+
+Math is checked against hand computation (poses built with known offsets and angles), random choices
+statistically over many draws, and the attempt against first principles: replaying a source demo from its
+own initial state without noise or transit must reproduce its controller targets.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mgtorch.adapt.base import get_adapter
+from mgtorch.data.robomimic_io import list_demos, read_dataset, read_episode, write_dataset
+from mgtorch.datagen.config import DatagenConfig, GenerateConfig
+from mgtorch.datagen.generator import generate_attempt
+from mgtorch.datagen.selection import SELECTION, SelectionContext, get_selection, pose_distance
+from mgtorch.datagen.source import SourceDemo, load_source_demos, offset_boundaries, subtask_boundaries
+from mgtorch.demos.record import record_source_demos
+from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.registry import get_task
+from mgtorch.envs.task import SubtaskSpec
+from mgtorch.errors import ConfigError, DatasetError, UnknownNameError
+
+NUM_SOURCES = {"stack": 4, "square": 3}
+
+
+def recorded_source(tmp_path_factory: pytest.TempPathFactory, task: str) -> Path:
+    """Small D0 source file of `task`, recorded once per test session (shared by the test modules)."""
+    path = tmp_path_factory.getbasetemp() / "sources" / f"{task}_D0_{NUM_SOURCES[task]}.hdf5"
+    if not path.exists():  # the writer renames into place, so an existing file is complete
+        record_source_demos(task, "D0", NUM_SOURCES[task], path, seed=0, progress=False)
+    return path
+
+
+@pytest.fixture(scope="session")
+def stack_source(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return recorded_source(tmp_path_factory, "stack")
+
+
+@pytest.fixture(scope="session")
+def square_source(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return recorded_source(tmp_path_factory, "square")
+
+
+@pytest.fixture(scope="module")
+def stack_env() -> ManipulationEnv:
+    return ManipulationEnv(task="stack", variant="D0")
+
+
+@pytest.fixture(scope="module")
+def stack_sources(stack_source: Path, stack_env: ManipulationEnv) -> list[SourceDemo]:
+    return load_source_demos(stack_source, stack_env.task)
+
+
+# ------------------------------------------------------------------------------------------- helpers
+
+
+def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues in numpy (independent of mgtorch.geometry)."""
+    n = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    K = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * K @ K
+
+
+def pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    return rotation(rng.normal(size=3), rng.uniform(0.0, np.pi))
+
+
+def specs(*ranges: tuple[int, int]) -> tuple[SubtaskSpec, ...]:
+    """Subtasks s0, s1, ... with signals sig0, sig1, ...; the last has no signal."""
+    n = len(ranges)
+    return tuple(SubtaskSpec(f"s{i}", None, f"sig{i}" if i < n - 1 else None, r) for i, r in enumerate(ranges))
+
+
+def signal(length: int, on: list[tuple[int, int]]) -> np.ndarray:
+    """0/1 signal of `length` steps that is 1 on each [a, b)."""
+    s = np.zeros(length)
+    for a, b in on:
+        s[a:b] = 1.0
+    return s
+
+
+# -------------------------------------------------------------------------------------- segmentation
+
+
+def test_boundaries_first_rising_edge_after_previous_end() -> None:
+    L = 20
+    # sig0 rises at 4 (and again at 12); sig1 rises at 4 (before the previous end + 1) and at 9
+    sigs = {"sig0": signal(L, [(4, 7), (12, 14)]), "sig1": signal(L, [(4, 6), (9, 11)])}
+    assert subtask_boundaries(sigs, specs((0, 0), (0, 0), (0, 0)), L) == [(0, 4), (4, 9), (9, 20)]
+
+
+def test_boundaries_rising_edge_at_previous_end_plus_one_counts() -> None:
+    L = 12
+    sigs = {"sig0": signal(L, [(3, 5)]), "sig1": signal(L, [(4, 6)])}  # sig1 rises at 3 + 1
+    assert subtask_boundaries(sigs, specs((0, 0), (0, 0), (0, 0)), L) == [(0, 3), (3, 4), (4, 12)]
+
+
+def test_boundaries_rising_edge_at_previous_end_does_not_count() -> None:
+    L = 12
+    sigs = {"sig0": signal(L, [(3, 5)]), "sig1": signal(L, [(3, 5)])}  # sig1 rises at the end of s0 only
+    with pytest.raises(DatasetError, match="sig1"):
+        subtask_boundaries(sigs, specs((0, 0), (0, 0), (0, 0)), L)
+
+
+def test_boundaries_signal_on_at_t0_is_not_a_transition() -> None:
+    L = 15
+    sig = signal(L, [(0, 3), (8, 10)])  # on at t=0: its first 0->1 transition is at 8
+    assert subtask_boundaries({"sig0": sig}, specs((0, 0), (0, 0)), L) == [(0, 8), (8, 15)]
+    with pytest.raises(DatasetError, match="never turns on"):
+        subtask_boundaries({"sig0": signal(L, [(0, L)])}, specs((0, 0), (0, 0)), L)
+
+
+def test_boundaries_missing_or_never_on_signal_raises() -> None:
+    L = 10
+    with pytest.raises(DatasetError, match=r"no subtask signal 'sig0'.*found \['other'\]"):
+        subtask_boundaries({"other": signal(L, [(3, 5)])}, specs((0, 0), (0, 0)), L, where="f.hdf5:demo_0")
+    with pytest.raises(DatasetError, match=r"f\.hdf5:demo_0.*'sig0' never turns on.*'s0'"):
+        subtask_boundaries({"sig0": np.zeros(L)}, specs((0, 0), (0, 0)), L, where="f.hdf5:demo_0")
+
+
+def test_offset_boundaries_ordered_in_range_and_covering() -> None:
+    bounds = [(0, 30), (30, 50), (50, 100)]
+    sp = specs((10, 20), (5, 10), (0, 0))
+    rng = np.random.default_rng(0)
+    seen: list[set[int]] = [set(), set()]
+    for _ in range(500):
+        out = offset_boundaries(bounds, sp, rng)
+        assert out[0][0] == 0 and out[-1][1] == 100
+        assert all(out[i][1] == out[i + 1][0] for i in range(len(out) - 1))
+        assert all(s < e for s, e in out)
+        for i, (lo, hi) in enumerate([(10, 20), (5, 10)]):
+            offset = out[i][1] - bounds[i][1]
+            assert lo <= offset <= hi
+            seen[i].add(offset)
+    assert seen == [set(range(10, 21)), set(range(5, 11))]  # every offset of the range is drawn
+    # the zero range leaves the boundaries where they were
+    assert offset_boundaries(bounds, specs((0, 0), (0, 0), (0, 0)), rng) == bounds
+
+
+def test_offset_boundaries_clamped_near_the_end_stay_ordered_and_non_empty() -> None:
+    bounds = [(0, 95), (95, 98), (98, 100)]
+    sp = specs((10, 20), (10, 20), (0, 0))
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        out = offset_boundaries(bounds, sp, rng)
+        assert out[0][0] == 0 and out[-1][1] == 100
+        assert all(out[i][1] == out[i + 1][0] for i in range(len(out) - 1))
+        assert all(s < e for s, e in out)
+
+
+# ------------------------------------------------------------------------------------------ selection
+
+
+def test_pose_distance_matches_hand_computation() -> None:
+    rng = np.random.default_rng(0)
+    cur = pose(random_rotation(rng), rng.normal(size=3))
+    dists = rng.uniform(0.0, 0.5, 6)
+    angles = rng.uniform(0.0, np.pi - 1e-3, 6)
+    units = rng.normal(size=(6, 3))
+    units /= np.linalg.norm(units, axis=-1, keepdims=True)
+    # source i: displaced by dists[i] along a unit vector, turned by angles[i] about a random axis
+    src = np.stack([pose(rotation(rng.normal(size=3), a) @ cur[:3, :3], cur[:3, 3] + d * u)
+                    for d, a, u in zip(dists, angles, units, strict=True)])
+    for wp, wr in [(1.0, 1.0), (2.0, 0.5), (0.0, 1.0), (1.0, 0.0)]:
+        np.testing.assert_allclose(pose_distance(src, cur, wp, wr), wp * dists + wr * angles, atol=1e-7)
+    np.testing.assert_allclose(pose_distance(cur[None], cur, 1.0, 1.0), [0.0], atol=1e-7)
+
+
+# distances of 8 candidates from the current pose (positions along x, same orientation): nearest 3 are 3, 1, 6
+OFFSETS = np.array([0.5, 0.1, 0.7, 0.05, 0.3, 0.9, 0.2, 0.6])
+
+
+def candidates(cur: np.ndarray) -> np.ndarray:
+    return np.stack([pose(cur[:3, :3], cur[:3, 3] + [x, 0.0, 0.0]) for x in OFFSETS])
+
+
+def context(strategy: str, nn_k: int, src: np.ndarray, cur: np.ndarray, **kw: float) -> SelectionContext:
+    far = np.stack([pose(np.eye(3), [5.0, 5.0, 5.0])] * len(src))  # the pose the strategy must not look at
+    if strategy == "nearest_neighbor_object":
+        return SelectionContext(src, cur, far, np.eye(4), nn_k=nn_k, **kw)
+    return SelectionContext(far, np.eye(4), src, cur, nn_k=nn_k, **kw)
+
+
+def draw(strategy: str, ctx: SelectionContext, n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    fn = get_selection(strategy)
+    return np.array([fn(ctx, rng) for _ in range(n)])
+
+
+NN = ["nearest_neighbor_object", "nearest_neighbor_robot_distance"]
+
+
+@pytest.mark.parametrize("strategy", NN)
+def test_nearest_neighbour_uniform_among_k_nearest(strategy: str) -> None:
+    rng = np.random.default_rng(0)
+    cur = pose(random_rotation(rng), rng.normal(size=3))
+    n = 3000
+    picks = draw(strategy, context(strategy, 3, candidates(cur), cur), n)
+    values, counts = np.unique(picks, return_counts=True)
+    assert set(values) == {3, 1, 6}
+    # binomial std of a frequency is ~0.009 here; 0.05 is > 5 sigma
+    np.testing.assert_allclose(counts / n, 1 / 3, atol=0.05)
+
+
+@pytest.mark.parametrize("strategy", NN)
+def test_nearest_neighbour_k1_and_k_beyond_candidates(strategy: str) -> None:
+    rng = np.random.default_rng(1)
+    cur = pose(random_rotation(rng), rng.normal(size=3))
+    src = candidates(cur)
+    assert set(draw(strategy, context(strategy, 1, src, cur), 50)) == {3}
+    assert set(draw(strategy, context(strategy, 50, src, cur), 2000)) == set(range(len(src)))
+
+
+@pytest.mark.parametrize("strategy", NN)
+def test_nearest_neighbour_weights_rotation(strategy: str) -> None:
+    rng = np.random.default_rng(2)
+    cur = pose(random_rotation(rng), rng.normal(size=3))
+    src = candidates(cur)
+    src[0] = pose(rotation([0.0, 0.0, 1.0], 1.0) @ cur[:3, :3], cur[:3, 3] + [0.01, 0.0, 0.0])  # near but turned
+    assert set(draw(strategy, context(strategy, 1, src, cur), 20)) == {3}
+    assert set(draw(strategy, context(strategy, 1, src, cur, rot_weight=0.0), 20)) == {0}
+
+
+def test_nearest_object_without_reference_object_falls_back_to_random() -> None:
+    ctx = SelectionContext(None, None, candidates(np.eye(4)), np.eye(4), nn_k=1)
+    assert set(draw("nearest_neighbor_object", ctx, 500)) == set(range(len(OFFSETS)))
+
+
+@pytest.mark.parametrize("strategy", sorted(SELECTION))
+def test_every_strategy_returns_a_valid_index(strategy: str) -> None:
+    cur = np.eye(4)
+    picks = draw(strategy, context(strategy, 3, candidates(cur), cur) if strategy in NN else
+                 SelectionContext(candidates(cur), cur, candidates(cur), cur), 200)
+    assert picks.dtype.kind == "i" and picks.min() >= 0 and picks.max() < len(OFFSETS)
+
+
+def test_unknown_strategy_raises() -> None:
+    with pytest.raises(UnknownNameError, match="unknown selection strategy 'nope'.*random"):
+        get_selection("nope")
+
+
+# ---------------------------------------------------------------------------------------- source files
+
+
+@pytest.mark.parametrize("task", ["stack", "square"])
+def test_load_source_demos_bounds_follow_the_signals(task: str, tmp_path_factory: pytest.TempPathFactory
+                                                     ) -> None:
+    path = recorded_source(tmp_path_factory, task)
+    t = get_task(task)
+    demos = load_source_demos(path, t)
+    assert [d.name for d in demos] == list_demos(path) and len(demos) == NUM_SOURCES[task]
+    for d in demos:
+        ep = read_episode(path, d.name)
+        T = ep.num_samples
+        assert len(d) == T and d.target_poses.shape == d.eef_poses.shape == (T, 4, 4)
+        assert d.gripper.shape == (T, 1) and set(d.object_poses) == set(t.objects)
+        np.testing.assert_array_equal(d.target_poses, ep.datagen_info["target_pose"])
+        # contiguous cover of [0, T)
+        assert d.bounds[0][0] == 0 and d.bounds[-1][1] == T
+        assert all(d.bounds[i][1] == d.bounds[i + 1][0] for i in range(len(d.bounds) - 1))
+        for (_, end), spec in zip(d.bounds[:-1], t.subtasks[:-1], strict=True):
+            s = d.signals[spec.term_signal]
+            assert s[end] == 1 and s[end - 1] == 0, f"{d.name}: boundary {end} is not a 0->1 transition"
+        # the first subtask ends at the signal's first rising edge
+        s = d.signals[t.subtasks[0].term_signal] > 0.5
+        assert d.bounds[0][1] == int(np.flatnonzero(s[1:] & ~s[:-1])[0]) + 1
+
+
+def _rewrite(src: Path, dst: Path, edit) -> Path:
+    episodes, env_args, _ = read_dataset(src)
+    for ep in episodes:
+        edit(ep)
+    return write_dataset(dst, episodes, env_args)
+
+
+def test_source_without_datagen_info_raises(stack_source: Path, tmp_path: Path) -> None:
+    path = _rewrite(stack_source, tmp_path / "plain.hdf5", lambda ep: setattr(ep, "datagen_info", None))
+    with pytest.raises(DatasetError, match="lacks datagen_info"):
+        load_source_demos(path, get_task("stack"))
+
+
+def test_source_without_subtask_signal_raises(stack_source: Path, tmp_path: Path) -> None:
+    def drop_signal(ep) -> None:
+        del ep.datagen_info["subtask_term_signals/grasp"]
+
+    path = _rewrite(stack_source, tmp_path / "nosignal.hdf5", drop_signal)
+    with pytest.raises(DatasetError, match="no subtask signal 'grasp'"):
+        load_source_demos(path, get_task("stack"))
+
+
+def test_source_of_another_task_raises(stack_source: Path) -> None:
+    with pytest.raises(DatasetError, match="needs"):
+        load_source_demos(stack_source, get_task("square"))
+
+
+def test_source_not_a_dataset_raises(tmp_path: Path) -> None:
+    with pytest.raises(DatasetError, match="not found"):
+        load_source_demos(tmp_path / "missing.hdf5", get_task("stack"))
+
+
+# ---------------------------------------------------------------------------------------------- config
+
+
+@pytest.mark.parametrize("kwargs, key", [
+    ({"action_noise": 2.0}, "datagen.action_noise"),
+    ({"action_noise": -0.1}, "datagen.action_noise"),
+    ({"nn_k": 0}, "datagen.nn_k"),
+    ({"select_pos_weight": -1.0}, "datagen.select_pos_weight"),
+    ({"select_rot_weight": -1.0}, "datagen.select_rot_weight"),
+    ({"num_interpolation_steps": -1}, "datagen.num_interpolation_steps"),
+    ({"num_fixed_steps": -1}, "datagen.num_fixed_steps"),
+    ({"transit_noise": -0.5}, "datagen.transit_noise"),
+    ({"max_steps": -1}, "datagen.max_steps"),
+    ({"subtask_term_offset_range": [[10, 20], [1, 2]]}, "datagen.subtask_term_offset_range"),
+    ({"subtask_term_offset_range": [[20, 10], [0, 0]]}, "datagen.subtask_term_offset_range"),
+    ({"subtask_term_offset_range": [[-1, 2], [0, 0]]}, "datagen.subtask_term_offset_range"),
+    ({"subtask_term_offset_range": [[1, 2, 3], [0, 0]]}, "datagen.subtask_term_offset_range"),
+])
+def test_datagen_config_rejects_out_of_range(kwargs: dict, key: str) -> None:
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        DatagenConfig(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs, key", [
+    ({"num_demos": 0}, "num_demos"),
+    ({"num_source_demos": 0}, "num_source_demos"),
+    ({"max_attempts": -1}, "max_attempts"),
+    ({"workers": 0}, "workers"),
+    ({"workers": 65}, "workers"),
+])
+def test_generate_config_rejects_out_of_range(kwargs: dict, key: str) -> None:
+    with pytest.raises(ConfigError, match=rf"^{key}="):
+        GenerateConfig(**kwargs)
+
+
+def test_configs_accept_defaults_and_edge_values() -> None:
+    DatagenConfig(action_noise=0.0, nn_k=1, subtask_term_offset_range=[[5, 10], [0, 0]])
+    DatagenConfig(action_noise=1.0, num_interpolation_steps=0)
+    GenerateConfig(workers=64, num_demos=1)
+
+
+# ------------------------------------------------------------------------------------- one attempt
+
+
+def test_generate_attempt_stack_success_rate_and_fields(stack_env: ManipulationEnv,
+                                                        stack_sources: list[SourceDemo]) -> None:
+    cfg = DatagenConfig()
+    adapter = get_adapter("transform")
+    names = [s.name for s in stack_env.task.subtasks]
+    successes = 0
+    for a in range(10):
+        stack_env.reset(seed=1000 + a)
+        r = generate_attempt(stack_env, stack_sources, adapter, cfg, np.random.default_rng([0, a]))
+        successes += r.success
+        assert not r.problematic and r.error == ""
+        if r.success:
+            assert r.failed_subtask is None
+        else:
+            assert r.failed_subtask in names
+        assert r.recorder is not None and len(r.recorder) == r.num_steps > 0
+        assert r.num_steps <= stack_env.task.horizon
+        # one source demo for the whole attempt unless select_src_per_subtask
+        assert len(r.src_demo_indices) == len(r.subtask_steps) >= 1
+        assert len(set(r.src_demo_indices)) == 1 and 0 <= r.src_demo_indices[0] < len(stack_sources)
+        assert r.subtask_steps == sorted(r.subtask_steps) and r.subtask_steps[-1] == r.num_steps
+        ep = r.recorder.episode()
+        assert ep.num_samples == r.num_steps and ep.states.shape[0] == r.num_steps
+        assert np.all(np.abs(ep.actions) <= 1.0) and ep.actions.shape == (r.num_steps, 7)
+        assert bool(ep.rewards[-1]) == r.success  # stop_on_success: a success ends the episode
+        assert ep.datagen_info["target_pose"].shape == (r.num_steps, 4, 4)
+    assert successes >= 7, f"only {successes}/10 stack D0 attempts succeeded"
+
+
+def test_generate_attempt_without_recording(stack_env: ManipulationEnv,
+                                            stack_sources: list[SourceDemo]) -> None:
+    stack_env.reset(seed=7)
+    r = generate_attempt(stack_env, stack_sources, get_adapter("transform"), DatagenConfig(),
+                         np.random.default_rng(7), record=False)
+    assert r.recorder is None and r.num_steps > 0
+
+
+def test_generate_attempt_offset_ranges_must_match_subtasks(stack_env: ManipulationEnv,
+                                                            stack_sources: list[SourceDemo]) -> None:
+    stack_env.reset(seed=0)
+    with pytest.raises(ConfigError, match="subtask_term_offset_range has 1 entries"):
+        generate_attempt(stack_env, stack_sources, get_adapter("transform"),
+                         DatagenConfig(subtask_term_offset_range=[[0, 0]]), np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("index", [0, 2])
+def test_replaying_a_source_on_its_own_scene_reproduces_its_targets(
+        index: int, stack_source: Path, stack_env: ManipulationEnv, stack_sources: list[SourceDemo]) -> None:
+    """No noise, no transit, no offsets, replay adapter, the demo's own start state: the generated targets are
+    the source's targets, so the attempt retraces the source demo (and succeeds as it did)."""
+    src = stack_sources[index]
+    ep = read_episode(stack_source, src.name)
+    cfg = DatagenConfig(action_noise=0.0, num_interpolation_steps=0, subtask_term_offset_range=[[0, 0], [0, 0]],
+                        selection="random")
+    stack_env.set_state(ep.start_state)
+    r = generate_attempt(stack_env, [src], get_adapter("replay"), cfg, np.random.default_rng(0))
+    assert r.success and r.num_steps == len(src)
+    info = r.recorder.episode().datagen_info
+    np.testing.assert_allclose(info["target_pose"], src.target_poses, atol=1e-6)
+    np.testing.assert_allclose(info["eef_pose"], src.eef_poses, atol=1e-4)
+    np.testing.assert_array_equal(info["gripper_action"], src.gripper)
+    # the same targets from the same states need the same delta actions; step 0 is looser because env.step
+    # leaves the measured pose one physics substep behind qpos, while set_state recomputes it
+    actions = r.recorder.episode().actions
+    np.testing.assert_allclose(actions[1:], ep.actions[1:], atol=1e-6)
+    np.testing.assert_allclose(actions[0], ep.actions[0], atol=1e-3)
