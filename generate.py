@@ -9,11 +9,12 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from mgtorch.cli import run_cli, to_typed
-from mgtorch.datagen.config import GenerateConfig
+from mgtorch.cli import register_schema, run_cli, to_typed
+from mgtorch.datagen.config import AdaptConfig, DatagenConfig, GenerateConfig, TaskConfig
 from mgtorch.datagen.runner import resolve_paths, run_generation
 
 ConfigStore.instance().store(name="generate_schema", node=GenerateConfig)
+register_schema(TaskConfig, AdaptConfig, DatagenConfig)
 
 
 @hydra.main(config_path="conf", config_name="generate", version_base="1.3")
@@ -21,9 +22,7 @@ def main(cfg: DictConfig) -> None:
     def job() -> None:
         gcfg = to_typed(cfg, GenerateConfig)
         _, out = resolve_paths(gcfg)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
-        stats = run_generation(gcfg)
+        stats = run_generation(gcfg, config_yaml=OmegaConf.to_yaml(cfg))
         print(json.dumps({k: stats[k] for k in ("success_rate", "num_success", "num_attempts",
                                                  "num_problematic", "subtask_failures", "demos_per_min")}))
         print(f"[mgtorch] demos: {stats['demo_file']}\n[mgtorch] stats: {Path(out) / 'stats.json'}\n"

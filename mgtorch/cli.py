@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -9,13 +10,36 @@ from typing import Any, TypeVar
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from mgtorch.errors import MGTorchError
+from mgtorch.errors import ConfigError, MGTorchError
 
 T = TypeVar("T")
 
 
+def _check_keys(node: Any, cls: type, where: str) -> None:
+    """Reject keys the schema does not declare (Hydra's `+key=value` would otherwise slip through)."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in node:
+        if key not in fields:
+            raise ConfigError(f"unknown config key {where}{key!r}; valid keys here: {sorted(fields)}")
+        sub = node[key]
+        ftype = fields[key].type
+        sub_cls = ftype if isinstance(ftype, type) else _SCHEMAS.get(str(ftype))
+        if isinstance(sub, DictConfig) and sub_cls is not None and dataclasses.is_dataclass(sub_cls):
+            _check_keys(sub, sub_cls, f"{where}{key}.")
+
+
+_SCHEMAS: dict[str, type] = {}
+
+
+def register_schema(*classes: type) -> None:
+    """Name the nested dataclasses of a schema (annotations are strings under `from __future__`)."""
+    for c in classes:
+        _SCHEMAS[c.__name__] = c
+
+
 def to_typed(cfg: DictConfig, cls: type[T]) -> T:
-    """The composed config as its dataclass (runs `__post_init__` validation)."""
+    """The composed config as its dataclass (runs `__post_init__` validation); unknown keys are errors."""
+    _check_keys(cfg, cls, "")
     obj = OmegaConf.to_object(cfg)
     if not isinstance(obj, cls):
         raise MGTorchError(f"config did not resolve to {cls.__name__}")

@@ -85,6 +85,7 @@ class GenerateConfig:
             "num_demos": self.num_demos >= 1,
             "max_attempts": self.max_attempts >= 0,
             "workers": 1 <= self.workers <= 64,
+            "seed": self.seed >= 0,
         }
         for key, ok in checks.items():
             if not ok:

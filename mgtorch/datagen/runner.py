@@ -23,6 +23,7 @@ from mgtorch.adapt.base import get_adapter
 from mgtorch.data.robomimic_io import DatasetWriter, Episode, list_demos
 from mgtorch.datagen.config import GenerateConfig
 from mgtorch.datagen.generator import generate_attempt
+from mgtorch.datagen.selection import get_selection
 from mgtorch.datagen.source import load_source_demos
 from mgtorch.demos.record import record_source_demos
 from mgtorch.envs.base import ManipulationEnv
@@ -84,10 +85,18 @@ def _write_json(path: Path, obj: object) -> None:
     os.replace(tmp, path)
 
 
-def run_generation(cfg: GenerateConfig) -> dict:
-    """Generate demos as configured; returns the stats dict also written to `<out>/stats.json`."""
+def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
+    """Generate demos as configured; returns the stats dict also written to `<out>/stats.json`.
+
+    config_yaml: the resolved config to store as `<out>/config.yaml` once the run is known to be valid.
+    """
     task = get_task(cfg.task.name, cfg.task.variant)
-    get_adapter(cfg.adapt.name)  # fail early on an unknown method
+    get_adapter(cfg.adapt.name)  # fail early on an unknown method or strategy, before anything is written
+    get_selection(cfg.datagen.selection)
+    if cfg.datagen.subtask_term_offset_range is not None and \
+            len(cfg.datagen.subtask_term_offset_range) != len(task.subtasks):
+        raise ConfigError(f"datagen.subtask_term_offset_range has {len(cfg.datagen.subtask_term_offset_range)} "
+                          f"entries; task {task.name!r} has {len(task.subtasks)} subtasks")
     source, out = resolve_paths(cfg)
     if not source.exists():
         if cfg.source:
@@ -104,6 +113,10 @@ def run_generation(cfg: GenerateConfig) -> dict:
         raise ConfigError(f"{out} already holds a generation run; pass resume=true to continue it or choose "
                           f"another out=")
     out.mkdir(parents=True, exist_ok=True)
+    if config_yaml is not None:
+        tmp = out / f"config.yaml.tmp-{os.getpid()}"
+        tmp.write_text(config_yaml)
+        os.replace(tmp, out / "config.yaml")
     prog = Progress(**json.loads(progress_path.read_text())) if cfg.resume and progress_path.exists() \
         else Progress()
     env_args = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant, perturb=cfg.task.perturb).env_args()
@@ -111,6 +124,8 @@ def run_generation(cfg: GenerateConfig) -> dict:
     writer = DatasetWriter(demo_path, env_args, extra, resume=cfg.resume)
     failed_writer = DatasetWriter(failed_path, env_args, extra, resume=cfg.resume) if cfg.keep_failed else None
     _reconcile(prog, writer)
+    # failed demos already stored by a killed run (appended, progress not yet saved) are not stored twice
+    failed_seen = _max_attempt(failed_writer) if failed_writer is not None else -1
     max_attempts = cfg.max_attempts or (20 * cfg.num_demos if cfg.guarantee else cfg.num_demos)
     target = cfg.num_demos if cfg.guarantee else min(cfg.num_demos, max_attempts)
 
@@ -125,7 +140,9 @@ def run_generation(cfg: GenerateConfig) -> dict:
     pool = None
     try:
         if cfg.workers > 1:
-            pool = mp.get_context("forkserver").Pool(cfg.workers, _init_worker, (cfg, str(source)))
+            ctx = mp.get_context("forkserver")
+            ctx.set_forkserver_preload(["mgtorch.datagen.runner"])  # workers fork with torch/mujoco imported
+            pool = ctx.Pool(cfg.workers, _init_worker, (cfg, str(source)))
         else:
             _init_worker(cfg, str(source))
         while not done():
@@ -144,7 +161,7 @@ def run_generation(cfg: GenerateConfig) -> dict:
                     prog.num_failures += 1
                     key = failed_subtask or "unknown"
                     prog.subtask_failures[key] = prog.subtask_failures.get(key, 0) + 1
-                    if failed_writer is not None and ep is not None:
+                    if failed_writer is not None and ep is not None and a > failed_seen:
                         failed_writer.append(ep)
                 prog.next_attempt = a + 1
                 prog.wall_time = time.perf_counter() - t0
@@ -191,6 +208,16 @@ def _reconcile(prog: Progress, writer: DatasetWriter) -> None:
     prog.lengths += lengths
     prog.num_success = writer.num_demos
     prog.next_attempt = max(prog.next_attempt, last + 1)
+
+
+def _max_attempt(writer: DatasetWriter) -> int:
+    import h5py
+
+    if writer.num_demos == 0:
+        return -1
+    writer.flush()
+    with h5py.File(writer.partial_path, "r") as f:
+        return max(int(f[f"data/{n}"].attrs["attempt"]) for n in writer.demo_names)
 
 
 def _stats(prog: Progress, cfg: GenerateConfig, source: Path, out: Path) -> dict:

@@ -51,7 +51,7 @@ def subtask_boundaries(signals: dict[str, np.ndarray], subtasks: tuple[SubtaskSp
         end = int(rising[0])
         bounds.append((start, end))
         start = end
-    if start >= length - 1:
+    if start >= length:
         raise DatasetError(f"{where}: the last subtask {subtasks[-1].name!r} is empty")
     bounds.append((start, length))
     return bounds
