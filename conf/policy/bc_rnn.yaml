@@ -1,0 +1,2 @@
+name: bc_rnn
+overrides: {}

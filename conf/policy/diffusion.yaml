@@ -1,0 +1,6 @@
+# CPU-sized preset (models/diffusion.py COMPACT); drop these overrides for the published sizes.
+name: diffusion
+overrides:
+  down_dims: [64, 128, 256]
+  diffusion_step_embed_dim: 64
+  num_inference_steps: 8

@@ -1,0 +1,22 @@
+# python train.py [task=stack|square] [task.variant=D0|D1|D2] [policy=bc|bc_rnn|diffusion]
+#                 [policy.overrides.<field>=...] [data.path=FILE] [steps=N] [batch_size=N] [eval_every=N]
+#                 [eval_episodes=N] [eval_horizon=N] [seed=N] [out=DIR]
+# python train.py mode=eval ckpt=FILE [task=...] [eval_episodes=N]
+# Schema: mgtorch/training/trainer.py (TrainConfig); unknown keys and bad values fail at start-up.
+defaults:
+  - train_schema
+  - task: stack
+  - policy: bc_rnn
+  - _self_
+
+steps: 2000
+batch_size: 64
+eval_every: 500
+eval_episodes: 10
+
+hydra:
+  run:
+    dir: data/hydra/train/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: data/hydra/train-multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}

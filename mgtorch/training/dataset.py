@@ -1,0 +1,102 @@
+"""Fixed-length windows over the demos of a robomimic HDF5 file, with edge padding (robomimic-style)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from mgtorch.data.robomimic_io import list_demos, read_dataset, read_masks
+from mgtorch.errors import DatasetError
+
+DEFAULT_OBS_KEYS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")
+
+
+def obs_vector(obs: dict[str, np.ndarray], obs_keys: Sequence[str]) -> np.ndarray:
+    """Concatenate the obs keys of one step into a flat float32 vector (the dataset's key order)."""
+    missing = [k for k in obs_keys if k not in obs]
+    if missing:
+        raise DatasetError(f"observation has no key(s) {missing}; it has {sorted(obs)}")
+    return np.concatenate([np.asarray(obs[k], dtype=np.float32).reshape(-1) for k in obs_keys])
+
+
+def split_demos(path: str | os.PathLike[str], names: Sequence[str], split: str) -> list[str]:
+    """Demo names of ``split`` ("train", "valid" or "all"): the file's masks, else a deterministic 90/10 split."""
+    if split == "all":
+        return list(names)
+    masks = read_masks(path)
+    if "train" in masks and "valid" in masks:
+        return [n for n in names if n in set(masks[split])]
+    n_valid = max(1, len(names) // 10) if len(names) > 1 else 0
+    return list(names[: len(names) - n_valid]) if split == "train" else list(names[len(names) - n_valid :])
+
+
+class SequenceDataset(Dataset):
+    """Windows ``{"obs": [seq_len, D], "actions": [seq_len, 7]}``; a window may hang ``pad_before`` steps
+    over the start and ``pad_after`` over the end of a demo, filled by repeating the first / last step."""
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        obs_keys: Sequence[str] = DEFAULT_OBS_KEYS,
+        seq_len: int = 1,
+        pad_before: int = 0,
+        pad_after: int = 0,
+        split: str = "train",
+    ) -> None:
+        path = Path(path)
+        if not path.is_file():
+            raise DatasetError(
+                f"no dataset at {path}; make one with `python generate.py task=<task>` "
+                f"(or pass data.path=<file.hdf5>)"
+            )
+        if split not in ("train", "valid", "all"):
+            raise DatasetError(f"split must be train, valid or all, got {split!r}")
+        self.path, self.obs_keys, self.seq_len = path, tuple(obs_keys), int(seq_len)
+        self.pad_before, self.pad_after = int(pad_before), int(pad_after)
+        episodes, self.env_args, self.attrs = read_dataset(path)
+        names = list_demos(path)
+        keep = set(split_demos(path, names, split))
+        self.demo_names = [n for n in names if n in keep]
+        self.obs: list[np.ndarray] = []
+        self.actions: list[np.ndarray] = []
+        for name, ep in zip(names, episodes, strict=True):
+            if name not in keep:
+                continue
+            missing = [k for k in self.obs_keys if k not in ep.obs]
+            if missing:
+                raise DatasetError(f"{path}:{name} has no obs key(s) {missing}; it has {sorted(ep.obs)}")
+            T = len(ep.actions)
+            obs = np.concatenate([np.asarray(ep.obs[k], dtype=np.float32).reshape(T, -1) for k in self.obs_keys], 1)
+            self.obs.append(obs)
+            self.actions.append(np.asarray(ep.actions, dtype=np.float32))
+        if not self.obs:
+            raise DatasetError(f"{path} has no demos in split {split!r}")
+        self.obs_dim = int(self.obs[0].shape[1])
+        self.action_dim = int(self.actions[0].shape[1])
+        # window start index s (may be negative) in demo d: s in [-pad_before, T - seq_len + pad_after]
+        self.index: list[tuple[int, int]] = []
+        for d, a in enumerate(self.actions):
+            last = len(a) - self.seq_len + self.pad_after
+            self.index.extend((d, s) for s in range(-self.pad_before, max(last, -self.pad_before) + 1))
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def window(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        d, s = self.index[i]
+        T = len(self.actions[d])
+        idx = np.clip(np.arange(s, s + self.seq_len), 0, T - 1)
+        return self.obs[d][idx], self.actions[d][idx]
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        obs, actions = self.window(i)
+        return {"obs": torch.from_numpy(obs), "actions": torch.from_numpy(actions)}
+
+    def all_steps(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every step of every demo in the split (what the normalisers are fitted on)."""
+        return torch.from_numpy(np.concatenate(self.obs)), torch.from_numpy(np.concatenate(self.actions))

@@ -1,0 +1,36 @@
+"""Train an imitation policy on a generated dataset: `python train.py task=square policy=diffusion`.
+
+`python train.py mode=eval ckpt=<file.pt> [task=...] [eval_episodes=N]` rolls a checkpoint out alone.
+See conf/train.yaml; the schema is mgtorch/training/trainer.py (TrainConfig).
+"""
+
+from __future__ import annotations
+
+import json
+
+import hydra
+import torch
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig
+
+from mgtorch.cli import register_schema, run_cli, to_typed
+from mgtorch.datagen.config import TaskConfig
+from mgtorch.training.trainer import DataConfig, PolicySelect, TrainConfig, evaluate_checkpoint, train
+
+ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+register_schema(TaskConfig, PolicySelect, DataConfig)
+
+
+@hydra.main(config_path="conf", config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    def job() -> None:
+        torch.set_num_threads(1)
+        tcfg = to_typed(cfg, TrainConfig)
+        summary = evaluate_checkpoint(tcfg) if tcfg.mode == "eval" else train(tcfg)
+        print(json.dumps(summary))
+
+    run_cli(job)
+
+
+if __name__ == "__main__":
+    main()
