@@ -48,6 +48,7 @@ import torch
 from torch import Tensor, nn
 
 from mgtorch.errors import ConfigError
+from mgtorch.geometry import quat_conjugate, quat_multiply
 
 GoalFn = Callable[[int, Tensor, float], Tensor]
 
@@ -378,24 +379,10 @@ class PoseDMP(nn.Module):
     forward = rollout
 
 
-# --- SO(3) helpers, quaternions (x, y, z, w); kept local so the DMP does not depend on mgtorch.geometry ---
-def _quat_mul(a: Tensor, b: Tensor) -> Tensor:
-    """Hamilton product a * b, [..., 4]."""
-    ax, ay, az, aw = a.unbind(-1)
-    bx, by, bz, bw = b.unbind(-1)
-    return torch.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        dim=-1,
-    )
-
-
-def _quat_conj(q: Tensor) -> Tensor:
-    return torch.cat([-q[..., :3], q[..., 3:]], dim=-1)
+# --- SO(3) helpers, quaternions (x, y, z, w). The product and conjugate are geometry's; the exp/log pair stays
+# local because it keeps gradients finite at a half turn, which the orientation DMP's error passes through.
+_quat_mul = quat_multiply
+_quat_conj = quat_conjugate
 
 
 def _rotvec_to_quat(r: Tensor) -> Tensor:
