@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -270,7 +271,7 @@ def quat_to_axis_angle(q: Tensor) -> Tensor:
 
 def make_pose(pos: Tensor, rot: Tensor) -> Tensor:
     """Homogeneous poses ``[..., 4, 4]`` from positions ``[..., 3]`` and rotations ``[..., 3, 3]``."""
-    batch = torch.broadcast_shapes(pos.shape[:-1], rot.shape[:-2])
+    batch = np.broadcast_shapes(pos.shape[:-1], rot.shape[:-2])  # torch.broadcast_shapes imports sympy (0.3 s)
     top = torch.cat((rot.expand(*batch, 3, 3), pos.expand(*batch, 3)[..., None]), -1)
     bottom = torch.zeros(*batch, 1, 4, dtype=top.dtype, device=top.device)
     bottom[..., 0, 3] = 1.0

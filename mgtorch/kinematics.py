@@ -310,7 +310,7 @@ class PandaKinematics(nn.Module):
             ``IKResult(q [...,7], pos_err [...], rot_err [...])`` measured at the returned ``q``.
         """
         self._check("T_target", T_target)
-        batch = torch.broadcast_shapes(T_target.shape[:-2], q0.shape[:-1])
+        batch = np.broadcast_shapes(T_target.shape[:-2], q0.shape[:-1])
         T_target = T_target.expand(*batch, 4, 4).reshape(-1, 4, 4)
         q, _ = self._flat(q0.expand(*batch, len(ARM_JOINTS)))
         q = self.clamp(q)

@@ -12,7 +12,9 @@ import json
 import multiprocessing as mp
 import os
 import time
+from collections import deque
 from dataclasses import asdict, dataclass, field
+from multiprocessing import forkserver
 from pathlib import Path
 
 import numpy as np
@@ -85,11 +87,23 @@ def _write_json(path: Path, obj: object) -> None:
     os.replace(tmp, path)
 
 
+def start_forkserver() -> mp.context.BaseContext:
+    """The forkserver context, its server started now (it returns at once; the server imports torch, mujoco and
+    this module in the background, about a second, so that every worker forks with them already loaded).
+    forkserver, not fork: the caller may already have started torch's OpenMP threads, which a fork would break."""
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["mgtorch.datagen.runner"])
+    forkserver.ensure_running()
+    return ctx
+
+
 def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
     """Generate demos as configured; returns the stats dict also written to `<out>/stats.json`.
 
     config_yaml: the resolved config to store as `<out>/config.yaml` once the run is known to be valid.
     """
+    if cfg.workers > 1:
+        start_forkserver()  # its torch import overlaps the checks and file set-up below
     task = get_task(cfg.task.name, cfg.task.variant)
     get_adapter(cfg.adapt.name)  # fail early on an unknown method or strategy, before anything is written
     get_selection(cfg.datagen.selection)
@@ -137,43 +151,41 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
                desc=f"generating {cfg.task.name} {cfg.task.variant} ({cfg.adapt.name})", disable=not cfg.progress,
                unit="demo" if cfg.guarantee else "attempt")
     t0 = time.perf_counter() - prog.wall_time
-    pool = None
+    pool, pool_start_s = None, 0.0
     try:
         if cfg.workers > 1:
-            ctx = mp.get_context("forkserver")
-            ctx.set_forkserver_preload(["mgtorch.datagen.runner"])  # workers fork with torch/mujoco imported
-            pool = ctx.Pool(cfg.workers, _init_worker, (cfg, str(source)))
+            t_pool = time.perf_counter()
+            pool = start_forkserver().Pool(cfg.workers, _init_worker, (cfg, str(source)))
+            pool_start_s = time.perf_counter() - t_pool  # waits for the rest of the forkserver's torch import
         else:
             _init_worker(cfg, str(source))
-        while not done():
-            batch = range(prog.next_attempt, min(prog.next_attempt + 8 * cfg.workers, max_attempts))
-            results = pool.imap(_run_attempt, batch) if pool else map(_run_attempt, batch)
-            for a, success, problematic, failed_subtask, _src, ep, steps, _err in results:
-                if done():
-                    break
-                if success:
-                    writer.append(ep)
-                    prog.num_success += 1
-                    prog.lengths.append(steps)
-                elif problematic:
-                    prog.num_problematic += 1
-                else:
-                    prog.num_failures += 1
-                    key = failed_subtask or "unknown"
-                    prog.subtask_failures[key] = prog.subtask_failures.get(key, 0) + 1
-                    if failed_writer is not None and ep is not None and a > failed_seen:
-                        failed_writer.append(ep)
-                prog.next_attempt = a + 1
-                prog.wall_time = time.perf_counter() - t0
-                if failed_writer is not None:
-                    failed_writer.flush()
-                _write_json(progress_path, asdict(prog))
-                bar.n = prog.num_success if cfg.guarantee else prog.next_attempt
-                rate = prog.num_success / max(prog.wall_time, 1e-9) * 60
-                bar.set_postfix(success=prog.num_success, attempts=prog.next_attempt,
-                                rate=f"{prog.num_success / max(prog.next_attempt, 1):.0%}", per_min=f"{rate:.0f}")
+        results = _attempts(pool, prog.next_attempt, max_attempts, cfg.workers) if not done() else iter(())
+        for a, success, problematic, failed_subtask, _src, ep, steps, _err in results:
+            if success:
+                writer.append(ep)
+                prog.num_success += 1
+                prog.lengths.append(steps)
+            elif problematic:
+                prog.num_problematic += 1
+            else:
+                prog.num_failures += 1
+                key = failed_subtask or "unknown"
+                prog.subtask_failures[key] = prog.subtask_failures.get(key, 0) + 1
+                if failed_writer is not None and ep is not None and a > failed_seen:
+                    failed_writer.append(ep)
+            prog.next_attempt = a + 1
+            prog.wall_time = time.perf_counter() - t0
+            if failed_writer is not None:
+                failed_writer.flush()
+            _write_json(progress_path, asdict(prog))
+            bar.n = prog.num_success if cfg.guarantee else prog.next_attempt
+            rate = prog.num_success / max(prog.wall_time, 1e-9) * 60
+            bar.set_postfix(success=prog.num_success, attempts=prog.next_attempt,
+                            rate=f"{prog.num_success / max(prog.next_attempt, 1):.0%}", per_min=f"{rate:.0f}")
+            if done():  # checked before the next result is waited for
+                break
         if pool:
-            pool.close()
+            pool.terminate()  # every result needed is consumed; attempts still in flight are dropped
     except BaseException:
         if pool:
             pool.terminate()
@@ -188,9 +200,24 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
     writer.close()
     if failed_writer is not None:
         failed_writer.close()
-    stats = _stats(prog, cfg, source, out)
+    stats = {**_stats(prog, cfg, source, out), "pool_start_s": pool_start_s}
     _write_json(out / "stats.json", stats)
     return stats
+
+
+def _attempts(pool, start: int, stop: int, workers: int):
+    """Results of attempts start, start+1, ... in order. With a pool, a window of 4 attempts per worker stays in
+    flight, so no worker idles at a batch boundary; attempts still running when the caller stops are dropped."""
+    if pool is None:
+        yield from map(_run_attempt, range(start, stop))
+        return
+    pending: deque = deque()
+    nxt = start
+    while pending or nxt < stop:
+        while nxt < stop and len(pending) < 4 * workers:
+            pending.append(pool.apply_async(_run_attempt, (nxt,)))
+            nxt += 1
+        yield pending.popleft().get()
 
 
 def _reconcile(prog: Progress, writer: DatasetWriter) -> None:
