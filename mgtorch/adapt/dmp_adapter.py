@@ -5,6 +5,16 @@
 The DMP is fitted in closed form to the source segment's controller targets (positions and quaternions,
 dt = one control step) and started from the robot's actual commanded pose when the segment begins, so the
 motion bends towards the object wherever it has moved since the segment started.
+
+Frame: for a segment with a reference object the DMP runs in that object's frame (the source targets are
+expressed as T_obj_src^-1 @ T_src, the start as T_obj(t0)^-1 @ T_robot, and each tick's output is mapped back
+with T_obj(t)). The goal above is then the constant T_obj_src^-1 @ T_src[-1] in that frame and the world target
+follows the object as it moves. The frame matters because the forcing term is scaled per dimension by
+(g - y0) / (g_demo - y0_demo): in world coordinates a new scene that turns the displacement (the object turned)
+divides by a demonstrated component that may be a millimetre and blows the shape up; in the object frame the
+displacement is the demonstrated one whenever the robot starts where the source started relative to the object,
+so the shape is reproduced, and it only scales where the start really differs. Segments without an object run
+in the world frame.
 """
 
 from __future__ import annotations
@@ -30,12 +40,16 @@ def _continuous_quats(R: np.ndarray) -> torch.Tensor:
 
 
 class DMPPlan(SegmentPlan):
-    def __init__(self, dmp: PoseDMP, length: int, T_first: np.ndarray, T_goal_in_obj: np.ndarray | None,
-                 T_goal_fixed: np.ndarray, object_name: str | None) -> None:
+    """Runs the DMP tick by tick in the frame of `object_name` (world frame when None)."""
+
+    def __init__(self, dmp: PoseDMP, length: int, T_first: np.ndarray, T_goal: np.ndarray,
+                 object_name: str | None) -> None:
         self.dmp, self.length = dmp, length
-        self.T_first, self.T_goal_in_obj, self.T_goal_fixed = T_first, T_goal_in_obj, T_goal_fixed
+        self.T_first, self.T_goal = T_first, T_goal  # T_goal in the DMP's frame
         self.object_name = object_name
         self.state = None
+        g = torch.from_numpy(T_goal)
+        self._goal_pos, self._goal_quat = g[None, :3, 3], matrix_to_quat(g[:3, :3])[None]
 
     def __len__(self) -> int:
         return self.length
@@ -43,19 +57,24 @@ class DMPPlan(SegmentPlan):
     def first_target(self) -> np.ndarray:
         return self.T_first
 
+    def frame(self, env: ManipulationEnv) -> np.ndarray:
+        """T_world_frame now: the reference object's pose, or the identity."""
+        return np.eye(4) if self.object_name is None else env.object_pose(self.object_name)
+
     def goal(self, env: ManipulationEnv) -> np.ndarray:
-        if self.T_goal_in_obj is None or self.object_name is None:
-            return self.T_goal_fixed
-        return env.object_pose(self.object_name) @ self.T_goal_in_obj
+        """The goal in the world now: T_obj(t) @ T_obj_src^-1 @ T_src[-1]."""
+        return self.frame(env) @ self.T_goal
 
     def target(self, k: int, env: ManipulationEnv) -> np.ndarray:
+        T_frame = self.frame(env)
         with torch.no_grad():
-            if self.state is None:  # start from where the robot is actually commanded now
-                T0 = torch.from_numpy(env.last_target)
+            if self.state is None:  # start from where the robot is actually commanded now: tick 0 is y(0)
+                T0 = torch.from_numpy(np.linalg.solve(T_frame, env.last_target))
                 self.state = self.dmp.init_state(T0[None, :3, 3], matrix_to_quat(T0[:3, :3])[None])
-            g = torch.from_numpy(self.goal(env))
-            self.state = self.dmp.step(self.state, g[None, :3, 3], matrix_to_quat(g[:3, :3])[None], CONTROL_DT)
-            return pose_from_pos_quat(self.state.position.y[0], self.state.orientation.y[0]).numpy()
+            else:  # tick k is y(k dt), as the source's k-th target is k control steps after its first
+                self.state = self.dmp.step(self.state, self._goal_pos, self._goal_quat, CONTROL_DT)
+            y = pose_from_pos_quat(self.state.position.y[0], self.state.orientation.y[0]).numpy()
+        return T_frame @ y
 
 
 @register_adapter("dmp")
@@ -67,11 +86,9 @@ class DMPAdapter(Adapter):
              object_name: str | None) -> SegmentPlan:
         if len(src_targets) < 4:
             return ArrayPlan(src_targets)
+        use_object = T_obj_src is not None and T_obj_now is not None and object_name is not None
+        local = np.linalg.inv(T_obj_src) @ src_targets if use_object else src_targets
         dmp = PoseDMP(1, self.config).double()
-        pos = torch.from_numpy(src_targets[:, :3, 3])[None]
-        dmp.fit(pos, _continuous_quats(src_targets[:, :3, :3])[None], CONTROL_DT)
-        if T_obj_src is None or T_obj_now is None:
-            return DMPPlan(dmp, len(src_targets), src_targets[0], None, src_targets[-1], None)
-        T_rel = np.linalg.inv(T_obj_src)
-        first = T_obj_now @ T_rel @ src_targets[0]
-        return DMPPlan(dmp, len(src_targets), first, T_rel @ src_targets[-1], src_targets[-1], object_name)
+        dmp.fit(torch.from_numpy(local[:, :3, 3])[None], _continuous_quats(local[:, :3, :3])[None], CONTROL_DT)
+        first = T_obj_now @ local[0] if use_object else src_targets[0]
+        return DMPPlan(dmp, len(src_targets), first, local[-1], object_name if use_object else None)

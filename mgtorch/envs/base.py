@@ -200,6 +200,18 @@ class ManipulationEnv:
         mujoco.mju_quat2Mat(R_t, self.data.mocap_quat[mid])
         self.last_target = pose_matrix(self.data.mocap_pos[mid].copy(), R_t.reshape(3, 3))
 
+    def reset_to(self, initial_state: np.ndarray, perturb_dir: np.ndarray | None = None) -> None:
+        """Start an episode from a recorded initial state (a stored demo's `initial_state`), so that replaying its
+        actions reproduces it: the step counter restarts and, in a dynamic scene, the object is carried along the
+        demo's recorded direction (its `perturb_dir` attribute)."""
+        self.set_state(initial_state)
+        self.num_steps = 0
+        if perturb_dir is not None:
+            d = np.asarray(perturb_dir, dtype=np.float64)
+            if d.shape != (2,):
+                raise ConfigError(f"perturb_dir must be a horizontal direction of shape (2,), got {d.shape}")
+            self.perturb_dir = d.copy() if self._perturb_body else np.zeros(2)
+
     # --- queries -------------------------------------------------------------------------------------------------
     def eef_pose(self) -> np.ndarray:
         """Measured end-effector (grip site) pose T_world_eef [4, 4]."""
