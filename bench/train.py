@@ -1,0 +1,138 @@
+"""Training and inference speed of every registered policy on the same data, beside the peers.
+
+    .venv/bin/python bench/train.py [--data FILE] [--seconds 20] [--threads 1] [--peers]
+
+Data: a generated robomimic HDF5 (default: the Stack D0 demos `python generate.py` writes); windows are drawn by
+mgtorch's own SequenceDataset/DataLoader, so the figure includes batching. Per policy, at the published
+settings (bc_rnn: batch 100, sequence 10; diffusion: batch 256, horizon 16, the published U-Net (256, 512, 1024)
+and the compact preset): optimiser steps per second and samples per second (steps x batch), then inference time
+per action chunk in closed loop (bc/bc_rnn: one action; diffusion: one DDIM denoising of a chunk of
+n_action_steps actions), median over repeated calls on real observations with batch 1.
+--peers also runs robomimic 0.3.0's BC-RNN-GMM (bench/peers/robomimic_bc_rnn.py in bench/.venv-robomimic, made
+by `bash bench/setup_peers.sh robomimic`) in the same run, with the same shapes and thread count, and prints
+the ratio. The host is a shared 2-core VM: run it with nothing else going.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+from torch.utils.data import DataLoader
+
+from mgtorch.training.dataset import SequenceDataset
+from models.optim import make_optimizer
+from models.registry import make_config, make_policy
+
+REPO = Path(__file__).resolve().parents[1]
+SETTINGS = {  # name -> (policy, overrides, batch size)
+    "bc": ("bc", {}, 100),
+    "bc_rnn": ("bc_rnn", {}, 100),
+    "diffusion (published U-Net)": ("diffusion", {}, 256),
+    "diffusion (compact)": ("diffusion", {"down_dims": (64, 128, 256), "diffusion_step_embed_dim": 64,
+                                          "num_inference_steps": 8}, 256),
+    "diffusion (compact, 4 DDIM)": ("diffusion", {"down_dims": (64, 128, 256), "diffusion_step_embed_dim": 64,
+                                                  "num_inference_steps": 4}, 256),
+}
+
+
+def train_speed(name: str, overrides: dict, batch_size: int, data: Path, seconds: float) -> dict:
+    cfg = make_config(name, overrides)
+    ds = SequenceDataset(data, seq_len=cfg.seq_len, pad_before=cfg.pad_before, pad_after=cfg.pad_after)
+    policy = make_policy(name, cfg, ds.obs_dim, ds.action_dim)
+    policy.fit_normalizers(*ds.all_steps())
+    policy.train()
+    opt = make_optimizer(policy)
+    loader = DataLoader(ds, batch_size=batch_size, shuffle=True, drop_last=True,
+                        generator=torch.Generator().manual_seed(0))
+
+    def step(batch: dict) -> None:
+        loss = policy.compute_loss(batch)["loss"]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        policy.after_optimizer_step()
+
+    it = iter(loader)
+    for _ in range(2):  # warm-up
+        step(next(it))
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        try:
+            batch = next(it)
+        except StopIteration:
+            it = iter(loader)
+            batch = next(it)
+        step(batch)
+        n += 1
+    elapsed = time.perf_counter() - t0
+    policy.eval()
+    obs = ds.obs[0]
+    chunk = getattr(cfg, "n_action_steps", 1)
+    times = []
+    for rep in range(7 if name == "diffusion" else 50):
+        policy.reset()
+        with torch.no_grad():
+            x = torch.from_numpy(obs[rep % len(obs)])[None]
+            t = time.perf_counter()
+            policy.act(x)  # first call of an episode: a new chunk (diffusion) / one LSTM step (bc_rnn)
+            times.append(time.perf_counter() - t)
+    params = sum(p.numel() for p in policy.parameters() if p.requires_grad)
+    return {"steps_per_s": n / elapsed, "samples_per_s": n * batch_size / elapsed, "batch_size": batch_size,
+            "chunk": chunk, "ms_per_chunk": 1000 * statistics.median(times), "params": params,
+            "obs_dim": ds.obs_dim, "action_dim": ds.action_dim}
+
+
+def robomimic_peer(obs_dim: int, action_dim: int, seconds: float, threads: int) -> dict | None:
+    py = REPO / "bench" / ".venv-robomimic" / "bin" / "python"
+    if not py.exists():
+        print("robomimic peer: bench/.venv-robomimic missing (bash bench/setup_peers.sh robomimic); skipped")
+        return None
+    proc = subprocess.run([str(py), str(REPO / "bench" / "peers" / "robomimic_bc_rnn.py"), "--obs-dim",
+                           str(obs_dim), "--action-dim", str(action_dim), "--seconds", str(seconds), "--threads",
+                           str(threads)], capture_output=True, text=True, cwd=REPO)
+    if proc.returncode != 0:
+        print(f"robomimic peer failed:\n{proc.stderr[-2000:]}")
+        return None
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--data", default="data/generated/stack_D0_transform/demo.hdf5")
+    p.add_argument("--seconds", type=float, default=20.0, help="training time measured per policy")
+    p.add_argument("--threads", type=int, default=1, help="torch threads for every side")
+    p.add_argument("--only", nargs="*", default=None, help=f"subset of {list(SETTINGS)}")
+    p.add_argument("--peers", action="store_true", help="also run robomimic's BC-RNN in its venv")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    data = Path(args.data)
+    if not data.exists():
+        sys.exit(f"bench/train.py: {data} not found; make it with `python generate.py` or pass --data")
+    print(f"bench/train.py: data {data}, {args.seconds:.0f} s per policy, torch {torch.__version__}, "
+          f"{args.threads} thread(s)")
+    print(f"{'policy':<30} {'params':>10} {'batch':>5} {'steps/s':>8} {'samples/s':>10} {'ms/chunk':>9} "
+          f"{'chunk':>5}")
+    rows = {}
+    for label in args.only or SETTINGS:
+        name, overrides, bs = SETTINGS[label]
+        r = rows[label] = train_speed(name, overrides, bs, data, args.seconds)
+        print(f"{label:<30} {r['params']:>10,} {bs:>5} {r['steps_per_s']:>8.2f} {r['samples_per_s']:>10.0f} "
+              f"{r['ms_per_chunk']:>9.2f} {r['chunk']:>5}", flush=True)
+    if args.peers and "bc_rnn" in rows:
+        peer = robomimic_peer(rows["bc_rnn"]["obs_dim"], rows["bc_rnn"]["action_dim"], args.seconds, args.threads)
+        if peer is not None:
+            ratio = rows["bc_rnn"]["steps_per_s"] / peer["iters_per_s"]
+            print(f"{peer['peer']:<30} {peer['params']:>10,} {peer['batch_size']:>5} {peer['iters_per_s']:>8.2f} "
+                  f"{peer['iters_per_s'] * peer['batch_size']:>10.0f}")
+            print(f"ratio bc_rnn mgtorch / robomimic iterations/s: {ratio:.2f}x (goal >= 1.5x)")
+
+
+if __name__ == "__main__":
+    main()
