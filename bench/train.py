@@ -8,9 +8,10 @@ settings (bc_rnn: batch 100, sequence 10; diffusion: batch 256, horizon 16, the 
 and the compact preset): optimiser steps per second and samples per second (steps x batch), then inference time
 per action chunk in closed loop (bc/bc_rnn: one action; diffusion: one DDIM denoising of a chunk of
 n_action_steps actions), median over repeated calls on real observations with batch 1.
---peers also runs robomimic 0.3.0's BC-RNN-GMM (bench/peers/robomimic_bc_rnn.py in bench/.venv-robomimic, made
-by `bash bench/setup_peers.sh robomimic`) in the same run, with the same shapes and thread count, and prints
-the ratio. The host is a shared 2-core VM: run it with nothing else going.
+--peers also runs, in the same run with the same shapes and thread count, robomimic 0.3.0's BC-RNN-GMM
+(bench/peers/robomimic_bc_rnn.py in bench/.venv-robomimic) and lerobot 0.4.4's DiffusionPolicy at the published
+size (bench/peers/lerobot_diffusion.py in bench/.venv-lerobot); `bash bench/setup_peers.sh` makes both venvs.
+It prints the ratios. The host is a shared 2-core VM: run it with nothing else going.
 """
 
 from __future__ import annotations
@@ -103,13 +104,29 @@ def robomimic_peer(obs_dim: int, action_dim: int, seconds: float, threads: int) 
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def lerobot_peer(obs_dim: int, action_dim: int, seconds: float, threads: int) -> dict | None:
+    py = REPO / "bench" / ".venv-lerobot" / "bin" / "python"
+    if not py.exists():
+        print("lerobot peer: bench/.venv-lerobot missing (bash bench/setup_peers.sh lerobot); skipped")
+        return None
+    state_dim = 9  # robot0_eef_pos (3), robot0_eef_quat (4), robot0_gripper_qpos (2): the rest is the objects'
+    proc = subprocess.run([str(py), str(REPO / "bench" / "peers" / "lerobot_diffusion.py"), "--state-dim",
+                           str(state_dim), "--env-dim", str(obs_dim - state_dim), "--action-dim", str(action_dim),
+                           "--seconds", str(seconds), "--threads", str(threads)], capture_output=True, text=True,
+                          cwd=REPO)
+    if proc.returncode != 0:
+        print(f"lerobot peer failed:\n{proc.stderr[-2000:]}")
+        return None
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", default="data/generated/stack_D0_transform/demo.hdf5")
     p.add_argument("--seconds", type=float, default=20.0, help="training time measured per policy")
     p.add_argument("--threads", type=int, default=1, help="torch threads for every side")
     p.add_argument("--only", nargs="*", default=None, help=f"subset of {list(SETTINGS)}")
-    p.add_argument("--peers", action="store_true", help="also run robomimic's BC-RNN in its venv")
+    p.add_argument("--peers", action="store_true", help="also run the robomimic and lerobot peers in their venvs")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     data = Path(args.data)
@@ -132,6 +149,16 @@ def main() -> None:
             print(f"{peer['peer']:<30} {peer['params']:>10,} {peer['batch_size']:>5} {peer['iters_per_s']:>8.2f} "
                   f"{peer['iters_per_s'] * peer['batch_size']:>10.0f}")
             print(f"ratio bc_rnn mgtorch / robomimic iterations/s: {ratio:.2f}x (goal >= 1.5x)")
+    published = "diffusion (published U-Net)"
+    if args.peers and published in rows:
+        ours = rows[published]
+        peer = lerobot_peer(ours["obs_dim"], ours["action_dim"], args.seconds, args.threads)
+        if peer is not None:
+            print(f"{peer['peer']:<30} {peer['params']:>10,} {peer['batch_size']:>5} {peer['steps_per_s']:>8.2f} "
+                  f"{peer['steps_per_s'] * peer['batch_size']:>10.0f} {peer['ms_per_chunk']:>9.2f} {8:>5}")
+            print(f"ratio diffusion (published) mgtorch / lerobot steps/s: "
+                  f"{ours['steps_per_s'] / peer['steps_per_s']:.2f}x (goal >= 1x); ms per chunk "
+                  f"{ours['ms_per_chunk']:.0f} vs {peer['ms_per_chunk']:.0f}")
 
 
 if __name__ == "__main__":
