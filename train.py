@@ -1,6 +1,8 @@
 """Train an imitation policy on a generated dataset: `python train.py task=square policy=diffusion`.
 
-`python train.py mode=eval ckpt=<file.pt> [task=...] [eval_episodes=N]` rolls a checkpoint out alone.
+`python train.py mode=eval ckpt=<file.pt> [task=...] [eval_episodes=N]` rolls a checkpoint out alone;
+`resume=true` continues a run from `<out>/last.pt`; `-m seed=0,1,2` sweeps seeds (aggregate them with
+`python -m mgtorch.training.report data/runs`).
 See conf/train.yaml; the schema is mgtorch/training/trainer.py (TrainConfig).
 """
 

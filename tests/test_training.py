@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import struct
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -12,8 +14,9 @@ import pytest
 import torch
 
 from mgtorch.demos.record import record_source_demos
-from mgtorch.errors import DatasetError
+from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.training.dataset import SequenceDataset
+from mgtorch.training.state import batches_per_epoch, epoch_batches
 from mgtorch.training.trainer import PolicySelect, TrainConfig, evaluate, train
 from models.checkpoint import load_policy
 from models.registry import POLICIES, make_policy
@@ -100,3 +103,151 @@ def test_cli_trains_and_evaluates(demo_file: Path, tmp_path: Path) -> None:
     assert 0.0 <= json.loads(ev.stdout.strip().splitlines()[-1])["success_rate"] <= 1.0
     bad = subprocess.run([*base, "+nonsense=1"], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "nonsense" in bad.stderr
+
+
+# --- resume, wandb --------------------------------------------------------------------------------------------
+TINY = {"bc": {"hidden_dims": [32]},
+        "bc_rnn": {"rnn_hidden_dim": 16, "gmm_num_modes": 2, "seq_len": 4, "lr_schedule": "cosine",
+                   "lr_warmup_steps": 3},
+        "diffusion": {"down_dims": [16, 32], "diffusion_step_embed_dim": 16, "n_groups": 4, "horizon": 8,
+                      "n_action_steps": 4, "num_inference_steps": 2, "lr_warmup_steps": 3}}
+
+
+class Killed(Exception):
+    """Stands in for SIGKILL: raised from on_step, so nothing after that step runs."""
+
+
+def tiny_cfg(name: str, data: Path, out: Path, **kwargs: object) -> TrainConfig:
+    values = {"steps": 12, "batch_size": 64, "eval_every": 0, "eval_episodes": 0, "ckpt_every": 4, "log_every": 1,
+              "wandb": "disabled", **kwargs}
+    cfg = TrainConfig(policy=PolicySelect(name, dict(TINY[name])), out=str(out), **values)  # type: ignore[arg-type]
+    cfg.data.path = str(data)
+    return cfg
+
+
+def records(out: Path) -> list[dict]:
+    return [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+
+
+def kill_at(step: int) -> Callable[[int], None]:
+    def on_step(s: int) -> None:
+        if s == step:
+            raise Killed
+    return on_step
+
+
+def test_epoch_batches_are_seeded_permutations() -> None:
+    a = epoch_batches(10, 4, seed=0, epoch=0)
+    assert len(a) == batches_per_epoch(10, 4) == 2 and all(len(b) == 4 for b in a)  # short last batch dropped
+    assert len(set(sum(a, []))) == 8
+    assert a == epoch_batches(10, 4, seed=0, epoch=0)
+    assert a != epoch_batches(10, 4, seed=0, epoch=1) and a != epoch_batches(10, 4, seed=1, epoch=0)
+    assert sorted(sum(epoch_batches(3, 4, seed=0, epoch=0), [])) == [0, 1, 2]  # one short batch is kept
+
+
+@pytest.mark.parametrize("name", ["bc_rnn", "diffusion"])
+def test_resume_after_kill_is_bit_identical(name: str, demo_file: Path, tmp_path: Path) -> None:
+    evals = {"eval_every": 6, "eval_episodes": 1, "eval_horizon": 5} if name == "bc_rnn" else {}
+    straight = train(tiny_cfg(name, demo_file, tmp_path / "straight", **evals))
+    # 2 batches per epoch; checkpoints at 3, 6, 9 (mid-epoch); steps 10 and 11 are logged, then the process dies
+    with pytest.raises(Killed):
+        train(tiny_cfg(name, demo_file, tmp_path / "killed", ckpt_every=3, **evals), on_step=kill_at(11))
+    assert [r["step"] for r in records(tmp_path / "killed")] == list(range(1, 12))
+    assert torch.load(tmp_path / "killed" / "last.pt", weights_only=True)["extra"]["step"] == 9
+    resumed = train(tiny_cfg(name, demo_file, tmp_path / "killed", resume=True, **evals))
+    assert resumed["steps"] == straight["steps"] == 12
+    assert resumed["best_success_rate"] == straight["best_success_rate"]
+
+    def strip(rs: list[dict]) -> list[dict]:
+        return [{k: v for k, v in r.items() if k != "time_s"} for r in rs]
+
+    assert strip(records(tmp_path / "killed")) == strip(records(tmp_path / "straight"))  # no step twice
+    a, b = (torch.load(tmp_path / run / "last.pt", weights_only=True) for run in ("straight", "killed"))
+    assert a["state_dict"].keys() == b["state_dict"].keys()
+    for key in a["state_dict"]:
+        assert torch.equal(a["state_dict"][key], b["state_dict"][key]), key
+    if name == "diffusion":
+        assert any(k.startswith("ema.model.") for k in a["state_dict"])
+        assert int(a["state_dict"]["ema.num_updates"]) == 12
+    sa, sb = a["extra"]["train_state"], b["extra"]["train_state"]
+    assert sa["scheduler"] == sb["scheduler"]
+    assert sa["optimizer"]["param_groups"] == sb["optimizer"]["param_groups"]
+    for i, slots in sa["optimizer"]["state"].items():
+        for slot, value in slots.items():
+            assert torch.equal(value, sb["optimizer"]["state"][i][slot]), (i, slot)
+    assert torch.equal(sa["rng"]["torch"], sb["rng"]["torch"])
+    policy, meta = load_policy(tmp_path / "killed" / "last.pt")  # still a plain policy checkpoint
+    assert meta["name"] == name and meta["extra"]["step"] == 12
+
+
+def test_resume_checks_the_run(demo_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    first = train(tiny_cfg("bc", demo_file, out, steps=3))
+    with pytest.raises(ConfigError, match="resume=true"):
+        train(tiny_cfg("bc", demo_file, out, steps=3))
+    again = train(tiny_cfg("bc", demo_file, out, steps=3, resume=True))  # finished: nothing left to do
+    assert again["steps"] == 3 and again["loss"] == first["loss"] and len(records(out)) == 3
+    other = tiny_cfg("bc", demo_file, out, resume=True)
+    other.policy.overrides["hidden_dims"] = [16]
+    with pytest.raises(ConfigError, match=r"policy_config\.hidden_dims: \[32\] there, \[16\] here"):
+        train(other)
+    copy = tmp_path / "copy.hdf5"
+    copy.write_bytes(demo_file.read_bytes())
+    with pytest.raises(ConfigError, match="data: .*another out="):
+        train(tiny_cfg("bc", copy, out, resume=True))
+    with pytest.raises(ConfigError, match="policy: 'bc' there, 'bc_rnn' here"):
+        train(tiny_cfg("bc_rnn", demo_file, out, resume=True))
+    longer = train(tiny_cfg("bc", demo_file, out, steps=5, resume=True))  # a finished run can be extended
+    assert longer["steps"] == 5 and [r["step"] for r in records(out)] == [1, 2, 3, 4, 5]
+
+
+def test_wandb_mode_is_checked() -> None:
+    with pytest.raises(ConfigError, match=r"wandb must be one of \['disabled', 'offline', 'online'\]"):
+        TrainConfig(wandb="cloud")
+
+
+def read_wandb_records(path: Path) -> list:
+    """Records of an offline run file (run-<id>.wandb): a 7-byte header, then LevelDB-log framed protobufs."""
+    from wandb.proto import wandb_internal_pb2
+
+    raw = path.read_bytes()
+    assert raw[:4] == b":W&B"
+    pos, block, chunk, out = 7, 32768, b"", []
+    while pos + 7 <= len(raw):
+        if block - pos % block < 7:  # too little room left for a header: the block is padded
+            pos += block - pos % block
+            continue
+        _, length, kind = struct.unpack("<IHB", raw[pos : pos + 7])
+        if kind == 0:
+            break
+        chunk += raw[pos + 7 : pos + 7 + length]
+        pos += 7 + length
+        if kind in (1, 4):  # FULL or LAST fragment
+            record = wandb_internal_pb2.Record()
+            record.ParseFromString(chunk)
+            out.append(record)
+            chunk = b""
+    return out
+
+
+def test_wandb_offline_logs_the_metrics(demo_file: Path, tmp_path: Path) -> None:
+    pytest.importorskip("wandb")
+    out = tmp_path / "wb"
+    summary = train(tiny_cfg("bc", demo_file, out, steps=5, eval_every=0, eval_episodes=1, eval_horizon=5,
+                             wandb="offline"))
+    runs = sorted((out / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1
+    files = list(runs[0].glob("run-*.wandb"))
+    assert len(files) == 1
+    recs = read_wandb_records(files[0])
+    run = next(r.run for r in recs if r.WhichOneof("record_type") == "run")
+    assert (run.project, run.run_group, run.display_name) == ("mgtorch", "stack_D0_bc", "stack_D0_bc_seed0")
+    config = {item.key or "/".join(item.nested_key): json.loads(item.value_json) for item in run.config.update}
+    assert config["policy"]["name"] == "bc" and config["policy_config"]["hidden_dims"] == [32]
+    history = [{item.key or "/".join(item.nested_key): json.loads(item.value_json) for item in r.history.item}
+               for r in recs if r.WhichOneof("record_type") == "history"]
+    logged = records(out)
+    assert [h["_step"] for h in history] == [r["step"] for r in logged] == [1, 2, 3, 4, 5]
+    for h, r in zip(history, logged, strict=True):
+        assert {k: h[k] for k in r if k != "step"} == {k: v for k, v in r.items() if k != "step"}
+    assert history[-1]["success_rate"] == summary["success_rate"]

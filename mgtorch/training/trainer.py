@@ -2,21 +2,36 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import os
+import random
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader
+from torch.utils.data import default_collate
 
 from mgtorch.datagen.config import TaskConfig
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.errors import ConfigError
 from mgtorch.training.dataset import DEFAULT_OBS_KEYS, SequenceDataset, obs_vector
+from mgtorch.training.metrics import WANDB_MODES, MetricLog, start_wandb
+from mgtorch.training.state import (
+    Progress,
+    batches_per_epoch,
+    check_same_run,
+    epoch_batches,
+    fingerprint,
+    read_checkpoint,
+    rng_state,
+    set_rng_state,
+)
 from models.base import PolicyBase
 from models.checkpoint import load_policy, save_policy
 from models.optim import lr_lambda, make_optimizer
@@ -48,7 +63,10 @@ class TrainConfig:
     eval_horizon: int = 0  # 0: the task's horizon
     seed: int = 0
     out: str = ""  # "" -> data/runs/<task>_<variant>_<policy>_seed<seed>
-    wandb: str = "disabled"
+    resume: bool = False  # continue from <out>/last.pt
+    ckpt_every: int = 500  # rewrite last.pt (weights + training state) every N steps; 0: only at the end
+    log_every: int = 50  # a metrics record every N steps (and at every evaluation and the last step)
+    wandb: str = "offline"  # disabled | offline | online
 
     def __post_init__(self) -> None:
         if self.mode not in ("train", "eval"):
@@ -56,12 +74,14 @@ class TrainConfig:
         if self.mode == "eval" and not self.ckpt:
             raise ConfigError("mode=eval needs ckpt=<path to a .pt checkpoint>")
         for name, low in (("steps", 1), ("batch_size", 1), ("eval_every", 0), ("eval_episodes", 0),
-                          ("eval_horizon", 0)):
+                          ("eval_horizon", 0), ("seed", 0), ("ckpt_every", 0), ("log_every", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
-        if self.wandb != "disabled":
-            raise ConfigError(f"wandb={self.wandb!r} is not supported here; only 'disabled'")
+        if not isinstance(self.resume, bool):
+            raise ConfigError(f"resume must be true or false, got {self.resume!r}")
+        if self.wandb not in WANDB_MODES:
+            raise ConfigError(f"wandb must be one of {list(WANDB_MODES)}, got {self.wandb!r}")
         get_spec(self.policy.name)  # unknown policy fails at start-up
 
     def data_path(self) -> Path:
@@ -99,15 +119,36 @@ def evaluate(policy: PolicyBase, task: str, variant: str, episodes: int, horizon
     return successes / episodes
 
 
-def _log(f: Any, record: dict[str, Any]) -> None:
-    f.write(json.dumps(record) + "\n")
-    f.flush()
+def _write_json(path: Path, obj: object) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=2))
+    os.replace(tmp, path)
 
 
-def train(cfg: TrainConfig) -> dict[str, Any]:
-    """Train ``cfg.policy`` on the dataset; returns a summary (final loss, best success rate, paths)."""
+def _run_settings(cfg: TrainConfig, pcfg: Any) -> dict[str, Any]:
+    """What a resumed run must share with the checkpoint (steps, evaluation and logging may change)."""
+    return fingerprint({"task": dataclasses.asdict(cfg.task), "policy": cfg.policy.name,
+                        "policy_config": dataclasses.asdict(pcfg), "data": str(cfg.data_path().resolve()),
+                        "seed": cfg.seed, "batch_size": cfg.batch_size})
+
+
+def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Train ``cfg.policy`` on the dataset; returns the summary also written to ``<out>/summary.json``.
+
+    ``resume=true`` continues from ``<out>/last.pt`` (rewritten every ``ckpt_every`` steps with the training
+    state, see :mod:`mgtorch.training.state`); a run resumed after a kill ends bit-identical to one that ran
+    straight. ``on_step(step)`` runs after each step once its record and periodic checkpoint are written (tests
+    raise from it to stop a run as a kill would).
+    """
+    out = cfg.out_dir()
+    last_path, metrics_path = out / "last.pt", out / "metrics.jsonl"
+    if not cfg.resume and (last_path.exists() or metrics_path.exists()):
+        raise ConfigError(f"{out} already holds a training run; pass resume=true to continue it or choose "
+                          f"another out=")
+    resuming = cfg.resume and last_path.is_file()
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
+    random.seed(cfg.seed)
     pcfg = make_config(cfg.policy.name, dict(cfg.policy.overrides))
     dataset = SequenceDataset(cfg.data_path(), seq_len=pcfg.seq_len, pad_before=pcfg.pad_before,
                               pad_after=pcfg.pad_after, split="train")
@@ -116,47 +157,90 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     policy.train()
     optimizer = make_optimizer(policy)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(pcfg, cfg.steps))
-    loader = DataLoader(dataset, batch_size=cfg.batch_size, shuffle=True, drop_last=len(dataset) > cfg.batch_size,
-                        num_workers=0, generator=torch.Generator().manual_seed(cfg.seed))
-    out = cfg.out_dir()
+    settings = _run_settings(cfg, pcfg)
+    progress = Progress()
+    if resuming:
+        weights, state = read_checkpoint(last_path)
+        check_same_run(state["settings"], settings, last_path)
+        policy.load_state_dict(weights)
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        progress = Progress(**state["progress"])
+        set_rng_state(state["rng"])
+        print(f"[mgtorch] resuming {out} at step {progress.step}")
     out.mkdir(parents=True, exist_ok=True)
-    best_rate, last_loss, last_rate = -1.0, float("nan"), None
-    start = time.time()
-    step = 0
-    with open(out / "metrics.jsonl", "w") as f:
-        while step < cfg.steps:
-            for batch in loader:
+    adapt = str(dataset.attrs.get("adapt", ""))
+    name = f"{cfg.task.name}_{cfg.task.variant}_{cfg.policy.name}"
+    wandb_config = {**dataclasses.asdict(cfg), "policy_config": dataclasses.asdict(pcfg), "adapt": adapt}
+    wandb_run = None
+    if progress.step < cfg.steps:  # a finished run resumed again has nothing to log
+        wandb_run = start_wandb(cfg.wandb, out, f"{name}_seed{cfg.seed}", name, wandb_config, progress.wandb_id)
+    if wandb_run is not None:
+        progress.wandb_id = wandb_run.id
+    log = MetricLog(metrics_path, resume=resuming, wandb_run=wandb_run)
+    start, elapsed_before, first_step = time.time(), progress.elapsed_s, progress.step
+
+    def save_last() -> None:
+        progress.elapsed_s = elapsed_before + time.time() - start
+        state = {"settings": settings, "progress": dataclasses.asdict(progress), "optimizer": optimizer.state_dict(),
+                 "scheduler": scheduler.state_dict(), "rng": rng_state()}
+        save_policy(last_path, cfg.policy.name, pcfg, policy,
+                    {"step": progress.step, "loss": progress.loss, "train_state": state})
+
+    n_batches = batches_per_epoch(len(dataset), cfg.batch_size)
+    try:
+        while progress.step < cfg.steps:
+            epoch, done = divmod(progress.step, n_batches)
+            for indices in epoch_batches(len(dataset), cfg.batch_size, cfg.seed, epoch)[done:]:
+                # collated here, not by a DataLoader: each DataLoader iterator draws from the global RNG
+                batch = default_collate([dataset[i] for i in indices])
                 loss = policy.compute_loss(batch)["loss"]
                 if not torch.isfinite(loss):
-                    raise FloatingPointError(f"loss became {loss.item()} at step {step}")
+                    raise FloatingPointError(f"loss became {loss.item()} at step {progress.step}")
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 optimizer.step()
                 scheduler.step()
                 policy.after_optimizer_step()
-                step += 1
-                last_loss = float(loss.item())
-                record: dict[str, Any] = {"step": step, "loss": last_loss, "lr": scheduler.get_last_lr()[0]}
+                progress.step += 1
+                step = progress.step
+                progress.loss = float(loss.item())
+                record: dict[str, Any] = {"step": step, "loss": progress.loss, "lr": scheduler.get_last_lr()[0]}
                 final = step >= cfg.steps
                 if cfg.eval_episodes and ((cfg.eval_every and step % cfg.eval_every == 0) or final):
-                    last_rate = evaluate(policy, cfg.task.name, cfg.task.variant, cfg.eval_episodes,
-                                         cfg.eval_horizon, seed=10_000 + cfg.seed)
-                    record["success_rate"] = last_rate
-                    if last_rate > best_rate:
-                        best_rate = last_rate
+                    progress.last_rate = evaluate(policy, cfg.task.name, cfg.task.variant, cfg.eval_episodes,
+                                                  cfg.eval_horizon, seed=10_000 + cfg.seed)
+                    record["success_rate"] = progress.last_rate
+                    if progress.last_rate > progress.best_rate:
+                        progress.best_rate = progress.last_rate
                         save_policy(out / "best.pt", cfg.policy.name, pcfg, policy,
-                                    {"step": step, "success_rate": last_rate})
-                if step % 50 == 0 or final or "success_rate" in record:
-                    record["time_s"] = round(time.time() - start, 2)
-                    _log(f, record)
+                                    {"step": step, "success_rate": progress.last_rate})
+                if step % cfg.log_every == 0 or final or "success_rate" in record:
+                    record["time_s"] = round(elapsed_before + time.time() - start, 2)
+                    log.log(record)
+                if not final and cfg.ckpt_every and step % cfg.ckpt_every == 0:
+                    save_last()
+                if on_step is not None:
+                    on_step(step)
                 if final:
                     break
-    save_policy(out / "last.pt", cfg.policy.name, pcfg, policy, {"step": step, "loss": last_loss})
-    if best_rate < 0:  # no evaluation ran: best is last
-        save_policy(out / "best.pt", cfg.policy.name, pcfg, policy, {"step": step, "loss": last_loss})
-    return {"steps": step, "loss": last_loss, "loss_finite": math.isfinite(last_loss),
-            "success_rate": last_rate, "best_success_rate": best_rate if best_rate >= 0 else None,
-            "out": str(out), "last": str(out / "last.pt"), "best": str(out / "best.pt")}
+        if progress.step > first_step:
+            save_last()
+        if progress.best_rate < 0:  # no evaluation ran: best is last
+            save_policy(out / "best.pt", cfg.policy.name, pcfg, policy, {"step": progress.step, "loss": progress.loss})
+    except BaseException:
+        log.close(failed=True)
+        raise
+    best = progress.best_rate if progress.best_rate >= 0 else None
+    summary = {"task": cfg.task.name, "variant": cfg.task.variant, "policy": cfg.policy.name, "adapt": adapt,
+               "seed": cfg.seed, "steps": progress.step, "loss": progress.loss,
+               "loss_finite": math.isfinite(progress.loss), "success_rate": progress.last_rate,
+               "best_success_rate": best, "eval_episodes": cfg.eval_episodes, "eval_horizon": cfg.eval_horizon,
+               "wall_time_s": round(progress.elapsed_s, 2), "data": str(cfg.data_path()), "out": str(out),
+               "last": str(last_path), "best": str(out / "best.pt")}
+    _write_json(out / "summary.json", summary)
+    log.close({k: v for k, v in summary.items() if k in ("success_rate", "best_success_rate", "wall_time_s")})
+    return summary
 
 
 def evaluate_checkpoint(cfg: TrainConfig) -> dict[str, Any]:
