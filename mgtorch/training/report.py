@@ -1,0 +1,146 @@
+"""Turn training runs (their summary.json files) into a seed-aggregated table (markdown + CSV) and a bar plot (PNG).
+
+    python train.py -m seed=0,1,2 policy=bc,bc_rnn ...
+    python -m mgtorch.training.report data/runs --out data/reports/training
+
+Runs are grouped by (task, variant, policy, adapt); each group is one row with the number of seeds and the
+mean and sample standard deviation (ddof=1; empty for a single seed) of the final and the best success rate.
+The plot shows the best success rate (the maximum over a run's evaluations, as MimicGen reports it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import statistics
+from pathlib import Path
+
+from mgtorch.errors import DatasetError
+
+KEYS = ("task", "variant", "policy", "adapt")
+COLUMNS = (*KEYS, "n_seeds", "seeds", "steps", "eval_episodes", "success_mean", "success_std",
+           "best_success_mean", "best_success_std", "wall_time_s_mean")
+
+
+def collect(roots: list[Path]) -> list[dict]:
+    """Every summary.json under ``roots`` (a root may also be a summary.json itself), one dict each."""
+    runs = []
+    for root in roots:
+        files = [root] if root.name == "summary.json" else sorted(root.rglob("summary.json"))
+        for f in files:
+            s = json.loads(f.read_text())
+            s["path"] = str(f.parent)
+            runs.append(s)
+    if not runs:
+        raise DatasetError(f"no summary.json under {[str(r) for r in roots]}; run `python train.py` (or a "
+                           f"`-m seed=0,1,2` sweep) first")
+    return runs
+
+
+def _mean_std(values: list[float | None]) -> tuple[float | str, float | str]:
+    """Mean and sample std of the values that are not None; "" where undefined."""
+    xs = [float(v) for v in values if v is not None]
+    if not xs:
+        return "", ""
+    return statistics.fmean(xs), statistics.stdev(xs) if len(xs) > 1 else ""
+
+
+def aggregate(runs: list[dict]) -> list[dict]:
+    """One row per (task, variant, policy, adapt), sorted by those keys."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in runs:
+        groups.setdefault(tuple(str(r.get(k) or "") for k in KEYS), []).append(r)
+    rows = []
+    for key, members in sorted(groups.items()):
+        members.sort(key=lambda r: r.get("seed", 0))
+        success = _mean_std([r.get("success_rate") for r in members])
+        best = _mean_std([r.get("best_success_rate") for r in members])
+        rows.append({
+            **dict(zip(KEYS, key, strict=True)), "n_seeds": len(members),
+            "seeds": ";".join(str(r.get("seed", "")) for r in members),
+            "steps": ";".join(sorted({str(r.get("steps", "")) for r in members})),
+            "eval_episodes": ";".join(sorted({str(r.get("eval_episodes", "")) for r in members})),
+            "success_mean": success[0], "success_std": success[1],
+            "best_success_mean": best[0], "best_success_std": best[1],
+            "wall_time_s_mean": _mean_std([r.get("wall_time_s") for r in members])[0],
+        })
+    return rows
+
+
+def _pct(mean: float | str, std: float | str) -> str:
+    if mean == "":
+        return "-"
+    return f"{100 * float(mean):.1f}" + (f" ± {100 * float(std):.1f}" if std != "" else "")
+
+
+def markdown(rows: list[dict]) -> str:
+    head = ("| task | variant | adapt | policy | seeds | steps | episodes | final success (%) | best success (%) "
+            "| wall time (s) |")
+    lines = [head, "|" + " --- |" * 10]
+    for r in rows:
+        wall = f"{float(r['wall_time_s_mean']):.1f}" if r["wall_time_s_mean"] != "" else "-"
+        lines.append(f"| {r['task']} | {r['variant']} | {r['adapt'] or '-'} | {r['policy']} | {r['n_seeds']} | "
+                     f"{r['steps']} | {r['eval_episodes']} | {_pct(r['success_mean'], r['success_std'])} | "
+                     f"{_pct(r['best_success_mean'], r['best_success_std'])} | {wall} |")
+    return "\n".join(lines) + "\n\nmean ± sample standard deviation over seeds\n"
+
+
+def bar_plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = sorted({(r["task"], r["variant"], r["adapt"]) for r in rows})
+    policies = sorted({r["policy"] for r in rows})
+    width = 0.8 / max(len(policies), 1)
+    fig, ax = plt.subplots(figsize=(max(6, 1.6 * len(groups)), 4))
+    for j, p in enumerate(policies):
+        xs, ys, errs = [], [], []
+        for i, g in enumerate(groups):
+            hit = [r for r in rows if (r["task"], r["variant"], r["adapt"]) == g and r["policy"] == p]
+            if hit and hit[0]["best_success_mean"] != "":
+                xs.append(i + (j - (len(policies) - 1) / 2) * width)
+                ys.append(100 * float(hit[0]["best_success_mean"]))
+                std = hit[0]["best_success_std"]
+                errs.append(100 * float(std) if std != "" else 0.0)
+        bars = ax.bar(xs, ys, width, yerr=errs, capsize=3, label=p)
+        ax.bar_label(bars, fmt="%.0f", fontsize=7)
+    ax.set_xticks(range(len(groups)), [f"{t} {v}\n{a or '-'}" for t, v, a in groups])
+    ax.set_ylabel("best success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(title="policy", loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    ax.set_title("Policy success rate by dataset (mean ± sample std over seeds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_report(roots: list[Path], out: Path) -> tuple[Path, Path, Path]:
+    rows = aggregate(collect(roots))
+    out.mkdir(parents=True, exist_ok=True)
+    md, csv_path, png = out / "success_rates.md", out / "success_rates.csv", out / "success_rates.png"
+    md.write_text(markdown(rows))
+    with csv_path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+    bar_plot(rows, png)
+    return md, csv_path, png
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("roots", nargs="+", type=Path, help="run folders or folders to search for summary.json")
+    p.add_argument("--out", type=Path, default=Path("data/reports/training"))
+    args = p.parse_args()
+    from mgtorch.cli import run_cli
+
+    paths = run_cli(lambda: write_report(args.roots, args.out))
+    print(Path(paths[0]).read_text())
+    print("\n".join(f"[mgtorch] wrote {x}" for x in paths))
+
+
+if __name__ == "__main__":
+    main()
