@@ -59,7 +59,9 @@ class Adapter(ABC):
 
     @abstractmethod
     def plan(self, src_targets: np.ndarray, T_obj_src: np.ndarray | None, T_obj_now: np.ndarray | None,
-             object_name: str | None) -> SegmentPlan: ...
+             object_name: str | None, frame_offset: np.ndarray | None = None) -> SegmentPlan:
+        """frame_offset [4, 4]: the object frame used, in the object body's frame (a symmetric object's chosen
+        equivalent: T_obj_now is the body pose times it). Methods that re-read the object online apply it."""
 
 
 ADAPTERS: dict[str, Callable[..., Adapter]] = {}

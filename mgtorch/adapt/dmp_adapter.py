@@ -43,8 +43,9 @@ class DMPPlan(SegmentPlan):
     """Runs the DMP tick by tick in the frame of `object_name` (world frame when None)."""
 
     def __init__(self, dmp: PoseDMP, length: int, T_first: np.ndarray, T_goal: np.ndarray,
-                 object_name: str | None) -> None:
+                 object_name: str | None, frame_offset: np.ndarray | None = None) -> None:
         self.dmp, self.length = dmp, length
+        self.frame_offset = np.eye(4) if frame_offset is None else frame_offset
         self.T_first, self.T_goal = T_first, T_goal  # T_goal in the DMP's frame
         self.object_name = object_name
         self.state = None
@@ -58,8 +59,8 @@ class DMPPlan(SegmentPlan):
         return self.T_first
 
     def frame(self, env: ManipulationEnv) -> np.ndarray:
-        """T_world_frame now: the reference object's pose, or the identity."""
-        return np.eye(4) if self.object_name is None else env.object_pose(self.object_name)
+        """T_world_frame now: the reference object's pose (its chosen symmetric frame), or the identity."""
+        return np.eye(4) if self.object_name is None else env.object_pose(self.object_name) @ self.frame_offset
 
     def goal(self, env: ManipulationEnv) -> np.ndarray:
         """The goal in the world now: T_obj(t) @ T_obj_src^-1 @ T_src[-1]."""
@@ -83,7 +84,7 @@ class DMPAdapter(Adapter):
         self.config = DMPConfig(num_basis=num_basis)
 
     def plan(self, src_targets: np.ndarray, T_obj_src: np.ndarray | None, T_obj_now: np.ndarray | None,
-             object_name: str | None) -> SegmentPlan:
+             object_name: str | None, frame_offset: np.ndarray | None = None) -> SegmentPlan:
         if len(src_targets) < 4:
             return ArrayPlan(src_targets)
         use_object = T_obj_src is not None and T_obj_now is not None and object_name is not None
@@ -91,4 +92,5 @@ class DMPAdapter(Adapter):
         dmp = PoseDMP(1, self.config).double()
         dmp.fit(torch.from_numpy(local[:, :3, 3])[None], _continuous_quats(local[:, :3, :3])[None], CONTROL_DT)
         first = T_obj_now @ local[0] if use_object else src_targets[0]
-        return DMPPlan(dmp, len(src_targets), first, local[-1], object_name if use_object else None)
+        return DMPPlan(dmp, len(src_targets), first, local[-1], object_name if use_object else None,
+                       np.eye(4) if frame_offset is None else frame_offset)

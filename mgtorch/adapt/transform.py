@@ -30,7 +30,7 @@ class TransformAdapter(Adapter):
         self.module = SegmentTransform()
 
     def plan(self, src_targets: np.ndarray, T_obj_src: np.ndarray | None, T_obj_now: np.ndarray | None,
-             object_name: str | None) -> SegmentPlan:
+             object_name: str | None, frame_offset: np.ndarray | None = None) -> SegmentPlan:
         if T_obj_src is None or T_obj_now is None:  # no reference object: replay untransformed
             return ArrayPlan(src_targets)
         with torch.no_grad():

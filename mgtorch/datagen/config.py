@@ -25,6 +25,9 @@ class DatagenConfig:
     action_noise: float = 0.05  # Gaussian sigma on the 6 arm action dims
     stop_on_success: bool = True
     abort_on_constraint: bool = False  # abort as soon as a subtask's held object slips (DynaMimicGen)
+    # use the task's declared object symmetries (Task.symmetries): of an n-fold symmetric object's equivalent
+    # frames, select and transform against the one closest to the source's (false: MimicGen's plain frames)
+    object_symmetry: bool = True
     max_steps: int = 0  # per attempt; 0: the task's horizon
 
     def __post_init__(self) -> None:

@@ -13,7 +13,7 @@ import torch
 
 from mgtorch.adapt.base import Adapter
 from mgtorch.datagen.config import DatagenConfig
-from mgtorch.datagen.selection import SelectionContext, get_selection
+from mgtorch.datagen.selection import SelectionContext, get_selection, nearest_symmetric_frame
 from mgtorch.datagen.source import SourceDemo, offset_boundaries
 from mgtorch.demos.record import EpisodeRecorder
 from mgtorch.envs.base import ManipulationEnv
@@ -48,6 +48,12 @@ def _subtask_specs(env: ManipulationEnv, cfg: DatagenConfig) -> tuple[SubtaskSpe
                  for s, r in zip(specs, ranges, strict=True))
 
 
+def _symmetry(env: ManipulationEnv, spec: SubtaskSpec, cfg: DatagenConfig) -> int:
+    if not cfg.object_symmetry or spec.object_ref is None:
+        return 1
+    return int(env.task.symmetries.get(spec.object_ref, 1))
+
+
 def _select(env, sources, bounds, i, spec, cfg, rng, T_last) -> int:
     starts = [b[i][0] for b in bounds]
     ctx = SelectionContext(
@@ -55,7 +61,8 @@ def _select(env, sources, bounds, i, spec, cfg, rng, T_last) -> int:
         np.stack([s.object_poses[spec.object_ref][st] for s, st in zip(sources, starts, strict=True)]),
         cur_object_pose=None if spec.object_ref is None else env.object_pose(spec.object_ref),
         src_eef_poses=np.stack([s.target_poses[st] for s, st in zip(sources, starts, strict=True)]),
-        cur_eef_pose=T_last, nn_k=cfg.nn_k, pos_weight=cfg.select_pos_weight, rot_weight=cfg.select_rot_weight)
+        cur_eef_pose=T_last, nn_k=cfg.nn_k, pos_weight=cfg.select_pos_weight, rot_weight=cfg.select_rot_weight,
+        symmetry=_symmetry(env, spec, cfg))
     return get_selection(cfg.selection)(ctx, rng)
 
 
@@ -81,8 +88,12 @@ def generate_attempt(env: ManipulationEnv, sources: list[SourceDemo], adapter: A
             src = sources[chosen]
             start, end = bounds[chosen][i]
             T_obj_src = None if spec.object_ref is None else src.object_poses[spec.object_ref][start]
-            T_obj_now = None if spec.object_ref is None else env.object_pose(spec.object_ref)
-            plan = adapter.plan(src.target_poses[start:end], T_obj_src, T_obj_now, spec.object_ref)
+            T_obj_now = turn = None
+            if spec.object_ref is not None:  # of a symmetric object's equivalent frames, the source's nearest
+                T_obj_now = env.object_pose(spec.object_ref)
+                turn = nearest_symmetric_frame(T_obj_now, T_obj_src, _symmetry(env, spec, cfg))
+                T_obj_now = T_obj_now @ turn
+            plan = adapter.plan(src.target_poses[start:end], T_obj_src, T_obj_now, spec.object_ref, turn)
             grip = src.gripper[start:end, 0]
             # transit: interpolate from the last target (or measured pose) to the first adapted pose
             if not cfg.interpolate_from_last_target:

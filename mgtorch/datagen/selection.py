@@ -25,6 +25,7 @@ class SelectionContext:
     nn_k: int = 3
     pos_weight: float = 1.0
     rot_weight: float = 1.0
+    symmetry: int = 1  # the reference object's n-fold symmetry about its z axis (Task.symmetries)
 
 
 Strategy = Callable[[SelectionContext, np.random.Generator], int]
@@ -45,12 +46,37 @@ def get_selection(name: str) -> Strategy:
     return SELECTION[name]
 
 
-def pose_distance(src: np.ndarray, cur: np.ndarray, pos_weight: float, rot_weight: float) -> np.ndarray:
-    """w_p * |p_src - p_cur| + w_r * angle(R_src R_cur^T) for src [N, 4, 4], cur [4, 4] -> [N]."""
+def symmetry_turns(n: int) -> np.ndarray:
+    """[n, 4, 4]: the turns by 2 pi k / n about z (k = 0..n-1), as poses in the object's own frame."""
+    a = 2 * np.pi * np.arange(n) / n
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = np.cos(a), -np.sin(a), np.sin(a), np.cos(a)
+    return T
+
+
+def rotation_angles(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
+    """angle(R_a R_b^T) for broadcastable [..., 3, 3] stacks."""
+    R = R_a @ np.swapaxes(R_b, -1, -2)
+    return np.arccos(np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0))
+
+
+def nearest_symmetric_frame(T_cur: np.ndarray, T_ref: np.ndarray, symmetry: int) -> np.ndarray:
+    """The turn T_k [4, 4] (about the object's z, by 2 pi k / symmetry) for which T_cur @ T_k is closest in
+    rotation to T_ref; the identity when symmetry is 1. Ties go to the smallest k."""
+    if symmetry <= 1:
+        return np.eye(4)
+    turns = symmetry_turns(symmetry)
+    return turns[int(np.argmin(rotation_angles(T_cur[:3, :3] @ turns[:, :3, :3], T_ref[:3, :3])))]
+
+
+def pose_distance(src: np.ndarray, cur: np.ndarray, pos_weight: float, rot_weight: float,
+                  symmetry: int = 1) -> np.ndarray:
+    """w_p * |p_src - p_cur| + w_r * angle(R_src R_cur^T) for src [N, 4, 4], cur [4, 4] -> [N]; with
+    `symmetry` n > 1 the angle is the smallest over cur's n equivalent frames."""
     dp = np.linalg.norm(src[:, :3, 3] - cur[:3, 3], axis=-1)
-    R = src[:, :3, :3] @ cur[:3, :3].T
-    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    return pos_weight * dp + rot_weight * np.arccos(cos)
+    R_cur = cur[:3, :3] @ symmetry_turns(max(symmetry, 1))[:, :3, :3]  # [n, 3, 3]
+    angle = rotation_angles(src[:, None, :3, :3], R_cur[None]).min(axis=1)
+    return pos_weight * dp + rot_weight * angle
 
 
 def _choose_among_nearest(dist: np.ndarray, k: int, rng: np.random.Generator) -> int:
@@ -69,7 +95,7 @@ def select_nearest_object(ctx: SelectionContext, rng: np.random.Generator) -> in
     """Uniform among the nn_k sources whose reference object pose is closest to the current one."""
     if ctx.src_object_poses is None or ctx.cur_object_pose is None:
         return select_random(ctx, rng)
-    d = pose_distance(ctx.src_object_poses, ctx.cur_object_pose, ctx.pos_weight, ctx.rot_weight)
+    d = pose_distance(ctx.src_object_poses, ctx.cur_object_pose, ctx.pos_weight, ctx.rot_weight, ctx.symmetry)
     return _choose_among_nearest(d, ctx.nn_k, rng)
 
 

@@ -45,6 +45,9 @@ class Task(ABC):
     subtasks: tuple[SubtaskSpec, ...] = ()
     horizon: int = 400  # control steps per episode for rollouts
     perturb_object: str = ""  # the object `perturb=dynamic` moves (the first subtask's reference object)
+    # object -> n: the object looks (and is grasped) the same after turning by 2 pi / n about its own z axis
+    # (a cube: 4). Generation then uses, of those n equivalent frames, the one closest to the source's.
+    symmetries: dict[str, int] = {}  # noqa: RUF012  (read-only class data)
 
     @abstractmethod
     def sample_scene(self, env: ManipulationEnv, rng: np.random.Generator, variant: str) -> None:

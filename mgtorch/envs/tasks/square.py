@@ -34,6 +34,7 @@ class Square(Task):
         SubtaskSpec("insert", object_ref="peg", term_signal=None, holds="nut"),
     )
     perturb_object = "nut"
+    symmetries = {"peg": 4}  # noqa: RUF012  (a square peg takes the nut in four orientations; the nut has a handle)
     horizon = 500
 
     def sample_scene(self, env, rng: np.random.Generator, variant: str) -> None:

@@ -45,6 +45,7 @@ class Stack(Task):
         SubtaskSpec("place", object_ref="cubeB", term_signal=None, holds="cubeA"),
     )
     perturb_object = "cubeA"
+    symmetries = {"cubeA": 4, "cubeB": 4}  # noqa: RUF012
     horizon = 400
 
     def sample_scene(self, env, rng: np.random.Generator, variant: str) -> None:
