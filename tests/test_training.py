@@ -251,3 +251,25 @@ def test_wandb_offline_logs_the_metrics(demo_file: Path, tmp_path: Path) -> None
     for h, r in zip(history, logged, strict=True):
         assert {k: h[k] for k in r if k != "step"} == {k: v for k, v in r.items() if k != "step"}
     assert history[-1]["success_rate"] == summary["success_rate"]
+
+
+# --- videos ---------------------------------------------------------------------------------------------------
+def test_eval_writes_rollout_videos(demo_file: Path, tmp_path: Path) -> None:
+    from mgtorch.render import offscreen_available
+
+    ok, why = offscreen_available()
+    if not ok:
+        pytest.skip(f"no offscreen GL here ({why})")
+    import imageio.v2 as imageio
+
+    out = tmp_path / "run"
+    train(tiny_cfg("bc", demo_file, out, steps=2))
+    base = [sys.executable, str(REPO / "train.py"), f"hydra.run.dir={tmp_path / 'hydra'}"]
+    ev = subprocess.run([*base, "mode=eval", f"ckpt={out / 'best.pt'}", "eval_episodes=2", "eval_horizon=6",
+                         "videos=1"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert ev.returncode == 0, ev.stderr
+    result = json.loads(ev.stdout.strip().splitlines()[-1])
+    videos = sorted(Path(result["videos"]).glob("*.mp4"))
+    assert [v.name for v in videos] == ["best_ep0_fail.mp4"]  # only the first episode; 6 steps cannot succeed
+    frames = list(imageio.get_reader(videos[0], format="FFMPEG").iter_data())  # its len() is inf
+    assert len(frames) == 7 and frames[0].shape == (240, 320, 3)  # the reset frame plus one per step

@@ -9,6 +9,7 @@ bundled ffmpeg (H.264, yuv420p: plays everywhere).
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -26,6 +27,10 @@ _PROBE: dict[str, bool | str] = {}
 def offscreen_available() -> tuple[bool, str]:
     """(works, reason): whether a MuJoCo offscreen context can be made here, probed once per process."""
     if "ok" not in _PROBE:
+        # Mesa's software EGL (llvmpipe) and triton (shipped with CUDA builds of torch, imported lazily by torch)
+        # each load an LLVM; loading triton after a GL context exists segfaults, so it goes first.
+        if importlib.util.find_spec("triton") is not None:
+            import triton  # noqa: F401
         try:
             import mujoco
 

@@ -20,6 +20,7 @@ from torch.utils.data import default_collate
 from mgtorch.datagen.config import TaskConfig
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.errors import ConfigError
+from mgtorch.render import VideoWriter, offscreen_available
 from mgtorch.training.dataset import DEFAULT_OBS_KEYS, SequenceDataset, obs_vector
 from mgtorch.training.metrics import WANDB_MODES, MetricLog, start_wandb
 from mgtorch.training.state import (
@@ -67,6 +68,7 @@ class TrainConfig:
     ckpt_every: int = 500  # rewrite last.pt (weights + training state) every N steps; 0: only at the end
     log_every: int = 50  # a metrics record every N steps (and at every evaluation and the last step)
     wandb: str = "offline"  # disabled | offline | online
+    videos: int = 0  # record the first N rollouts of each evaluation as MP4 (<out>/videos; needs offscreen GL)
 
     def __post_init__(self) -> None:
         if self.mode not in ("train", "eval"):
@@ -74,7 +76,7 @@ class TrainConfig:
         if self.mode == "eval" and not self.ckpt:
             raise ConfigError("mode=eval needs ckpt=<path to a .pt checkpoint>")
         for name, low in (("steps", 1), ("batch_size", 1), ("eval_every", 0), ("eval_episodes", 0),
-                          ("eval_horizon", 0), ("seed", 0), ("ckpt_every", 0), ("log_every", 1)):
+                          ("eval_horizon", 0), ("seed", 0), ("ckpt_every", 0), ("log_every", 1), ("videos", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -93,12 +95,22 @@ class TrainConfig:
 
 @torch.no_grad()
 def evaluate(policy: PolicyBase, task: str, variant: str, episodes: int, horizon: int = 0, seed: int = 0,
-             obs_keys: tuple[str, ...] = DEFAULT_OBS_KEYS) -> float:
-    """Success rate of ``policy`` over ``episodes`` rollouts (episode i reset with seed ``seed + i``)."""
+             obs_keys: tuple[str, ...] = DEFAULT_OBS_KEYS, perturb: str = "none", videos: int = 0,
+             video_dir: Path | None = None, video_tag: str = "") -> float:
+    """Success rate of ``policy`` over ``episodes`` rollouts (episode i reset with seed ``seed + i``).
+
+    videos: the first N episodes are also rendered offscreen to ``video_dir/<tag>ep<i>_<success|fail>.mp4``;
+    where no offscreen GL exists this says why once and rolls out without them.
+    """
     if episodes < 1:
         return 0.0
-    env = ManipulationEnv(task=task, variant=variant)
+    env = ManipulationEnv(task=task, variant=variant, perturb=perturb)
     horizon = horizon or env.task.horizon
+    if videos:
+        ok, why = offscreen_available()
+        if not ok:
+            print(f"[mgtorch] videos skipped: no offscreen rendering here ({why})")
+            videos = 0
     was_training = policy.training
     policy.eval()
     generator = torch.Generator().manual_seed(seed)
@@ -106,15 +118,24 @@ def evaluate(policy: PolicyBase, task: str, variant: str, episodes: int, horizon
     for i in range(episodes):
         obs = env.reset(seed=seed + i)
         policy.reset()
+        video = VideoWriter(video_dir / f"{video_tag}ep{i}.mp4", env) if i < videos and video_dir else None
+        success = False
         for _ in range(horizon):
+            if video is not None:
+                video.capture(env)
             x = torch.from_numpy(obs_vector(obs, obs_keys))[None]
             action = policy.act(x, generator=generator)[0].cpu().numpy().astype(np.float64)
             obs, _, done, info = env.step(np.clip(action, -1.0, 1.0))
             if info.get("success"):
-                successes += 1
+                success = True
                 break
             if done:
                 break
+        successes += success
+        if video is not None:
+            video.capture(env)
+            path = video.close()
+            os.replace(path, path.with_name(f"{path.stem}_{'success' if success else 'fail'}.mp4"))
     policy.train(was_training)
     return successes / episodes
 
@@ -209,7 +230,9 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
                 final = step >= cfg.steps
                 if cfg.eval_episodes and ((cfg.eval_every and step % cfg.eval_every == 0) or final):
                     progress.last_rate = evaluate(policy, cfg.task.name, cfg.task.variant, cfg.eval_episodes,
-                                                  cfg.eval_horizon, seed=10_000 + cfg.seed)
+                                                  cfg.eval_horizon, seed=10_000 + cfg.seed, perturb=cfg.task.perturb,
+                                                  videos=cfg.videos, video_dir=out / "videos",
+                                                  video_tag=f"step{step}_")
                     record["success_rate"] = progress.last_rate
                     if progress.last_rate > progress.best_rate:
                         progress.best_rate = progress.last_rate
@@ -245,6 +268,11 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
 
 def evaluate_checkpoint(cfg: TrainConfig) -> dict[str, Any]:
     policy, meta = load_policy(cfg.ckpt)
+    video_dir = Path(cfg.out) / "videos" if cfg.out else Path(cfg.ckpt).parent / "videos"
     rate = evaluate(policy, cfg.task.name, cfg.task.variant, max(1, cfg.eval_episodes), cfg.eval_horizon,
-                    seed=10_000 + cfg.seed)
-    return {"ckpt": cfg.ckpt, "policy": meta["name"], "episodes": max(1, cfg.eval_episodes), "success_rate": rate}
+                    seed=10_000 + cfg.seed, perturb=cfg.task.perturb, videos=cfg.videos, video_dir=video_dir,
+                    video_tag=f"{Path(cfg.ckpt).stem}_")
+    result = {"ckpt": cfg.ckpt, "policy": meta["name"], "episodes": max(1, cfg.eval_episodes), "success_rate": rate}
+    if cfg.videos and video_dir.is_dir():
+        result["videos"] = str(video_dir)
+    return result
