@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
-from mgtorch.data import robomimic_io as rio
+from mgtorch.data import robomimic_writer
 from mgtorch.data.robomimic_io import (
     DatasetWriter,
     Episode,
@@ -164,7 +164,7 @@ def test_write_is_atomic(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Non
     def broken_write(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(rio, "_write_demo", broken_write)
+    monkeypatch.setattr(robomimic_writer, "_write_demo", broken_write)
     with pytest.raises(OSError, match="disk full"):
         write_dataset(tmp_path / "new.hdf5", [make_episode(3)], ENV_ARGS)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.hdf5"]

@@ -1,0 +1,132 @@
+"""robomimic-layout HDF5: the layout, the Episode record and the helpers reader and writer share.
+
+Layout (what robomimic's ``SequenceDataset`` reads, plus MimicGen's ``datagen_info``)::
+
+    data                        attrs: total (sum of num_samples), env_args (JSON string), extra attrs
+    data/demo_<i>               attrs: num_samples = T, the episode's attrs
+        actions     [T, A]      states  [T, S] float64, flat MuJoCo state at the start of each step
+        rewards     [T]         dones   [T] int64
+        obs/<key>   [T, ...]    next_obs/<key> [T, ...]
+        datagen_info/<key>      [T, ...]; a "/" in a key nests groups ("object_poses/cubeA" [T, 4, 4])
+        initial_state [S]       only when the episode carries one (else states[0] is the initial state)
+    mask/<name>                 demo names as fixed-length bytes, e.g. mask/train, mask/valid
+
+``num_samples`` is the last thing written into a demo group: it marks the demo as complete, which is how
+a resumed :class:`DatasetWriter` tells a finished demo from one that a crash cut short.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from mgtorch.errors import DatasetError
+
+PathLike = str | os.PathLike[str]
+
+_DEMO_RE = re.compile(r"demo_(\d+)")
+_RESERVED_DATA_ATTRS = ("total", "env_args")
+_RECORD_HINT = "record source demos first (see README)"
+
+
+@dataclass
+class Episode:
+    """One demonstration of T steps (numpy arrays, leading dimension T everywhere but ``initial_state``).
+
+    actions [T, A]; states [T, S] float64 flat MuJoCo state at the start of each step; obs key -> [T, ...];
+    rewards [T]; dones [T] int; datagen_info key -> [T, ...] ("/" in a key nests groups);
+    next_obs key -> [T, ...] (None: the writer derives it from obs); attrs: per-demo HDF5 attrs
+    (str, int, float, bool or numeric arrays); initial_state [S] (None: states[0] is the initial state).
+    """
+
+    actions: np.ndarray
+    states: np.ndarray
+    obs: dict[str, np.ndarray]
+    rewards: np.ndarray
+    dones: np.ndarray
+    datagen_info: dict[str, np.ndarray] | None = None
+    next_obs: dict[str, np.ndarray] | None = None
+    attrs: dict[str, Any] = field(default_factory=dict)
+    initial_state: np.ndarray | None = None
+
+    @property
+    def num_samples(self) -> int:
+        return int(len(self.actions))
+
+    @property
+    def start_state(self) -> np.ndarray:
+        """[S] the state to reset to: ``initial_state`` if given, else ``states[0]``."""
+        return self.states[0] if self.initial_state is None else self.initial_state
+
+
+# ----------------------------------------------------------------------------------------------- writing
+
+
+def _open(path: PathLike, mode: str = "r") -> h5py.File:
+    """h5py.File with the user-fixable failures turned into DatasetError."""
+    path = Path(path)
+    if mode != "w":
+        if not path.is_file():
+            raise DatasetError(f"dataset {path} not found; check the path or {_RECORD_HINT}")
+        if not h5py.is_hdf5(path):
+            raise DatasetError(
+                f"{path} is not an HDF5 file (wrong path, or a crash left it truncated); "
+                "point to a robomimic .hdf5 dataset or regenerate it"
+            )
+    try:
+        return h5py.File(path, mode)
+    except OSError as e:
+        raise DatasetError(
+            f"cannot open {path} ({e}); check permissions and that no other process holds it"
+        ) from e
+
+
+def _demo_sort_key(name: str) -> tuple[int, int, str]:
+    m = _DEMO_RE.fullmatch(name)
+    return (0, int(m.group(1)), "") if m else (1, 0, name)
+
+
+def _sorted_demos(data: h5py.Group) -> list[str]:
+    return sorted((n for n in data if isinstance(data[n], h5py.Group)), key=_demo_sort_key)
+
+
+def _from_h5(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _load_env_args(data: h5py.Group, where: PathLike) -> dict[str, Any]:
+    if "env_args" not in data.attrs:
+        raise DatasetError(
+            f"{where}: 'data' has no 'env_args' attr, so the environment cannot be rebuilt; "
+            "rewrite the dataset with write_dataset(..., env_args=...)"
+        )
+    try:
+        env_args = json.loads(_from_h5(data.attrs["env_args"]))
+    except (TypeError, ValueError) as e:
+        raise DatasetError(
+            f"{where}: data attr 'env_args' is not JSON ({e}); rewrite it as a JSON object"
+        ) from e
+    if not isinstance(env_args, dict):
+        raise DatasetError(f"{where}: data attr 'env_args' is JSON but not an object; store a JSON dict")
+    return env_args
+
+
+def _data_group(f: h5py.File | h5py.Group, where: PathLike) -> h5py.Group:
+    data = f.get("data")
+    if not isinstance(data, h5py.Group):
+        raise DatasetError(
+            f"{where} has no 'data' group, so it is not a robomimic dataset; "
+            f"write it with write_dataset or DatasetWriter, or {_RECORD_HINT}"
+        )
+    return data

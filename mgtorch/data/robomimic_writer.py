@@ -1,0 +1,319 @@
+"""Writing robomimic-layout HDF5 (layout: mgtorch/data/robomimic_format.py): `write_dataset` for a whole file,
+`DatasetWriter` for appending demos one by one (atomic: a `.partial` file renamed on close; resumable).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import h5py
+import numpy as np
+
+from mgtorch.data.robomimic_format import (
+    _DEMO_RE,
+    _RESERVED_DATA_ATTRS,
+    Episode,
+    PathLike,
+    _data_group,
+    _load_env_args,
+    _open,
+    _sorted_demos,
+)
+from mgtorch.errors import DatasetError
+
+
+def _as_float(value: Any) -> np.ndarray:
+    arr = np.asarray(value)
+    return arr if np.issubdtype(arr.dtype, np.floating) else arr.astype(np.float64)
+
+
+def _check_episode(ep: Episode) -> int:
+    """Return T after checking every per-step array has T rows, so nothing half-fits reaches the file."""
+    T = ep.num_samples
+    if T == 0:
+        raise DatasetError("episode has no steps; drop empty episodes before writing them")
+    if np.ndim(ep.states) != 2:
+        raise DatasetError(
+            f"episode states have shape {np.shape(ep.states)}; expected [T, S] flat MuJoCo states"
+        )
+    per_step: dict[str, Any] = {"states": ep.states, "rewards": ep.rewards, "dones": ep.dones}
+    for prefix, tree in (("obs", ep.obs), ("next_obs", ep.next_obs), ("datagen_info", ep.datagen_info)):
+        per_step.update({f"{prefix}/{key}": value for key, value in (tree or {}).items()})
+    for name, value in per_step.items():
+        length = np.shape(value)[0] if np.ndim(value) else None
+        if length != T:
+            raise DatasetError(
+                f"episode array {name!r} has {length} steps but actions has {T}; "
+                "every per-step array needs the same leading length T"
+            )
+    return T
+
+
+def _write_array(group: h5py.Group, name: str, arr: np.ndarray, compression: str | None) -> None:
+    # chunked filters need a non-empty, non-scalar shape
+    kwargs = {"compression": compression} if compression and arr.ndim and arr.size else {}
+    try:
+        group.create_dataset(name, data=arr, **kwargs)  # h5py creates intermediate groups for "a/b"
+    except (TypeError, ValueError) as e:
+        raise DatasetError(f"cannot store {group.name}/{name} ({e}); use numeric or uint8 arrays") from e
+
+
+def _write_tree(group: h5py.Group, name: str, arrays: Mapping[str, Any], compression: str | None) -> None:
+    sub = group.create_group(name)
+    for key, value in arrays.items():
+        _write_array(sub, key, np.asarray(value), compression)
+
+
+def _set_attr(obj: h5py.HLObject, key: str, value: Any) -> None:
+    try:
+        obj.attrs[key] = value
+    except (TypeError, ValueError) as e:
+        raise DatasetError(
+            f"attribute {key!r} = {value!r} cannot be stored in HDF5 ({e}); "
+            "use str, int, float, bool or a numeric array (json.dumps a dict first)"
+        ) from e
+
+
+def _write_demo(data: h5py.Group, name: str, ep: Episode, compression: str | None) -> int:
+    T = _check_episode(ep)
+    g = data.create_group(name)
+    _write_array(g, "actions", _as_float(ep.actions), compression)
+    _write_array(g, "states", np.asarray(ep.states, dtype=np.float64), compression)
+    _write_array(g, "rewards", _as_float(ep.rewards), compression)
+    _write_array(g, "dones", np.asarray(ep.dones, dtype=np.int64), compression)
+    _write_tree(g, "obs", ep.obs, compression)
+    next_obs = ep.next_obs
+    if next_obs is None:  # o_{t+1}, with the last observation repeated as robomimic's converters do
+        next_obs = {k: np.concatenate([np.asarray(v)[1:], np.asarray(v)[-1:]]) for k, v in ep.obs.items()}
+    _write_tree(g, "next_obs", next_obs, compression)
+    if ep.datagen_info is not None:
+        _write_tree(g, "datagen_info", ep.datagen_info, compression)
+    if ep.initial_state is not None:
+        _write_array(g, "initial_state", np.asarray(ep.initial_state, dtype=np.float64), None)
+    for key, value in ep.attrs.items():
+        if key != "num_samples":  # ours, and written last as the completion marker
+            _set_attr(g, key, value)
+    g.attrs["num_samples"] = T
+    return T
+
+
+def _dump_env_args(env_args: Mapping[str, Any]) -> str:
+    try:
+        return json.dumps(env_args)
+    except TypeError as e:
+        raise DatasetError(
+            f"env_args must be JSON-serialisable ({e}); pass plain dicts, lists, str and numbers"
+        ) from e
+
+
+def _init_file(
+    f: h5py.File, env_args: Mapping[str, Any], extra_attrs: Mapping[str, Any] | None
+) -> h5py.Group:
+    data = f.require_group("data")
+    data.attrs["env_args"] = _dump_env_args(env_args)
+    data.attrs["total"] = 0
+    _set_extra_attrs(data, extra_attrs)
+    return data
+
+
+def _set_extra_attrs(data: h5py.Group, extra_attrs: Mapping[str, Any] | None) -> None:
+    for key, value in (extra_attrs or {}).items():
+        if key in _RESERVED_DATA_ATTRS:
+            raise DatasetError(f"extra attr {key!r} is reserved by the robomimic layout; pick another name")
+        _set_attr(data, key, value)
+
+
+def _write_masks(f: h5py.File, masks: Mapping[str, Iterable[str]], demo_names: Iterable[str]) -> None:
+    known = set(demo_names)
+    for mask, demos in masks.items():
+        demos = list(demos)
+        unknown = [d for d in demos if d not in known]
+        if unknown:
+            raise DatasetError(
+                f"mask {mask!r} names demos {unknown[:5]} that are not in the dataset; "
+                "masks hold names of written demos such as 'demo_0'"
+            )
+        if f"mask/{mask}" in f:
+            del f[f"mask/{mask}"]
+        width = max((len(d.encode()) for d in demos), default=1)
+        f.create_dataset(f"mask/{mask}", data=np.array([d.encode() for d in demos], dtype=f"S{width}"))
+
+
+def _fsync(path: Path) -> None:
+    with open(path, "rb+") as fh:
+        os.fsync(fh.fileno())
+
+
+def write_dataset(
+    path: PathLike,
+    episodes: Iterable[Episode],
+    env_args: Mapping[str, Any],
+    extra_attrs: Mapping[str, Any] | None = None,
+    masks: Mapping[str, list[str]] | None = None,
+    compression: str | None = None,
+) -> Path:
+    """Write episodes as ``data/demo_0, demo_1, ...`` atomically: ``path`` holds the old file or the new one.
+
+    The file is built as ``<path>.tmp-<pid>`` beside ``path``, flushed and fsynced, then ``os.replace``d;
+    on any failure (episodes may be a generator) the temporary file is removed and ``path`` is untouched.
+    masks: name -> demo names (e.g. {"train": [...], "valid": [...]}); compression: e.g. "gzip" (off: speed).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    try:
+        with _open(tmp, "w") as f:
+            data = _init_file(f, env_args, extra_attrs)
+            names: list[str] = []
+            total = 0
+            for i, ep in enumerate(episodes):
+                names.append(f"demo_{i}")
+                total += _write_demo(data, names[-1], ep, compression)
+            data.attrs["total"] = total
+            _write_masks(f, masks or {}, names)
+            f.flush()
+        _fsync(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+class DatasetWriter:
+    """Append demos one at a time to ``<path>.partial``; ``close()`` renames it to ``path``.
+
+    Each append writes ``num_samples`` last and then flushes, so the partial file holds every finished demo
+    if the job dies. ``DatasetWriter(path, env_args, resume=True)`` reopens the partial file (else a copy of
+    the finished ``path``, which stays intact until close), drops demos lacking ``num_samples`` and numbers
+    on after the last demo. Leaving a ``with`` block through an exception keeps the partial file to resume.
+    HDF5 is not journaled: a kill in the middle of a flush can still corrupt the file, which then fails to
+    open with a DatasetError.
+    """
+
+    def __init__(
+        self,
+        path: PathLike,
+        env_args: Mapping[str, Any],
+        extra_attrs: Mapping[str, Any] | None = None,
+        resume: bool = False,
+        compression: str | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.partial_path = self.path.with_name(self.path.name + ".partial")
+        self._compression = compression
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        copied = resume and not self.partial_path.exists() and self.path.exists()
+        if copied:
+            shutil.copyfile(self.path, self.partial_path)
+        if resume and self.partial_path.exists():
+            try:
+                self._file, self._data = self._reopen(env_args, extra_attrs)
+            except BaseException:
+                if copied:  # our own copy of the finished file is no crash record worth keeping
+                    self.partial_path.unlink(missing_ok=True)
+                raise
+        else:
+            self._file = _open(self.partial_path, "w")
+            self._data = _init_file(self._file, env_args, extra_attrs)
+        self._names = _sorted_demos(self._data)
+        indices = [int(m.group(1)) for n in self._names if (m := _DEMO_RE.fullmatch(n))]
+        self._next = max(indices, default=-1) + 1
+        self._total = sum(int(self._data[n].attrs["num_samples"]) for n in self._names)
+        self._data.attrs["total"] = self._total
+        self._file.flush()
+
+    def _reopen(
+        self, env_args: Mapping[str, Any], extra_attrs: Mapping[str, Any] | None
+    ) -> tuple[h5py.File, h5py.Group]:
+        f = _open(self.partial_path, "a")
+        try:
+            data = _data_group(f, self.partial_path)
+            wanted = _dump_env_args(env_args)
+            if "env_args" in data.attrs and _load_env_args(data, self.partial_path) != json.loads(wanted):
+                raise DatasetError(
+                    f"{self.partial_path} was written with different env_args; "
+                    "resume with the same config or write to a new path"
+                )
+            data.attrs["env_args"] = wanted
+            _set_extra_attrs(data, extra_attrs)
+            for name in list(data):
+                if isinstance(data[name], h5py.Group) and "num_samples" not in data[name].attrs:
+                    del data[name]  # cut short by a crash: the job generates it again
+        except BaseException:
+            f.close()
+            raise
+        return f, data
+
+    @property
+    def num_demos(self) -> int:
+        return len(self._names)
+
+    @property
+    def demo_names(self) -> list[str]:
+        return list(self._names)
+
+    @property
+    def closed(self) -> bool:
+        return not self._file.id.valid
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise DatasetError(f"DatasetWriter for {self.path} is closed; open a new one with resume=True")
+
+    def append(self, ep: Episode) -> str:
+        """Write one demo, flush, and return its name (``demo_<i>``)."""
+        self._check_open()
+        name = f"demo_{self._next}"
+        try:
+            T = _write_demo(self._data, name, ep, self._compression)
+        except BaseException:
+            if name in self._data:  # keep the file free of half-written demos
+                del self._data[name]
+            raise
+        self._next += 1
+        self._names.append(name)
+        self._total += T
+        self._data.attrs["total"] = self._total
+        self._file.flush()
+        return name
+
+    def write_mask(self, name: str, demos: Iterable[str]) -> None:
+        """Store ``mask/<name>`` (replacing an earlier one) over demos already appended."""
+        self._check_open()
+        _write_masks(self._file, {name: demos}, self._names)
+        self._file.flush()
+
+    def flush(self) -> None:
+        self._check_open()
+        self._file.flush()
+
+    def close(self) -> Path:
+        """Finalise ``total``, then move the partial file to ``path``. Closing twice is a no-op."""
+        if not self.closed:
+            self._data.attrs["total"] = self._total
+            self._file.flush()
+            self._file.close()
+            _fsync(self.partial_path)
+            os.replace(self.partial_path, self.path)
+        return self.path
+
+    def __enter__(self) -> DatasetWriter:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        elif not self.closed:
+            self._file.close()  # keep <path>.partial for resume=True
+
+
+# ----------------------------------------------------------------------------------------------- reading
