@@ -223,3 +223,17 @@ def test_orientation_error_gradient_is_finite_at_a_half_turn():
     q = torch.tensor([[0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]], dtype=torch.float64, requires_grad=True)
     dmp_module._quat_to_rotvec(q).sum().backward()
     assert torch.isfinite(q.grad).all()
+
+
+def test_step_with_held_goal_scales_is_identical():
+    pos, quat = _position_demo(), _quat_demo()
+    dmp = PoseDMP(1).double()
+    dmp.fit(pos.double(), quat.double(), DT)
+    g_p, g_q = pos[:, -1].double() + 0.03, quat[:, -1].double()
+    a = b = dmp.init_state(pos[:, 0].double(), quat[:, 0].double())
+    scales = (dmp.position.goal_scale(g_p, a.position.y0), dmp.orientation.goal_scale(g_q, a.orientation.y0))
+    for _ in range(20):
+        a = dmp.step(a, g_p, g_q, DT)
+        b = dmp.step(b, g_p, g_q, DT, scales=scales)
+    torch.testing.assert_close(a.position.y, b.position.y, rtol=0, atol=0)
+    torch.testing.assert_close(a.orientation.y, b.orientation.y, rtol=0, atol=0)

@@ -164,12 +164,15 @@ class _DMP(nn.Module):
         yd = torch.zeros(*y0.shape[:-1], self.dim, dtype=y0.dtype, device=y0.device) if yd0 is None else yd0
         return DMPState(y0, yd, torch.ones(y0.shape[:-1], dtype=y0.dtype, device=y0.device), y0)
 
-    def step(self, state: DMPState, goal: Tensor, dt: float, tau: float | Tensor | None = None) -> DMPState:
-        """One tick of length dt toward goal (like state.y); the goal may differ on every call."""
+    def step(self, state: DMPState, goal: Tensor, dt: float, tau: float | Tensor | None = None,
+             scale: Tensor | None = None) -> DMPState:
+        """One tick of length dt toward goal (like state.y); the goal may differ on every call.
+
+        scale: ``goal_scale(goal, state.y0)`` when the caller already has it (a goal fixed for the rollout)."""
         cfg = self.config
         tau_b = self._tau(tau, state.x)
         tau_c = tau_b.unsqueeze(-1)
-        f = self.forcing(state.x, self.goal_scale(goal, state.y0))
+        f = self.forcing(state.x, self.goal_scale(goal, state.y0) if scale is None else scale)
         ydd = (cfg.alpha * (cfg.beta * self._error(goal, state.y) - tau_c * state.yd) + f) / tau_c**2
         yd = state.yd + dt * ydd
         y = self._integrate(state.y, yd, dt)
@@ -347,11 +350,15 @@ class PoseDMP(nn.Module):
         goal_quat: Tensor,
         dt: float,
         tau: float | Tensor | None = None,
+        scales: tuple[Tensor, Tensor] | None = None,
     ) -> PoseDMPState:
-        """One tick toward goal_pos [B, 3], goal_quat [B, 4] (re-derive them from the object every tick)."""
+        """One tick toward goal_pos [B, 3], goal_quat [B, 4] (re-derive them from the object every tick).
+
+        scales: the position and orientation goal scales, when the caller holds them for a fixed goal."""
+        pos_scale, rot_scale = (None, None) if scales is None else scales
         return PoseDMPState(
-            self.position.step(state.position, goal_pos, dt, tau),
-            self.orientation.step(state.orientation, goal_quat, dt, tau),
+            self.position.step(state.position, goal_pos, dt, tau, pos_scale),
+            self.orientation.step(state.orientation, goal_quat, dt, tau, rot_scale),
         )
 
     def rollout(

@@ -72,8 +72,12 @@ class DMPPlan(SegmentPlan):
             if self.state is None:  # start from where the robot is actually commanded now: tick 0 is y(0)
                 T0 = torch.from_numpy(np.linalg.solve(T_frame, env.last_target))
                 self.state = self.dmp.init_state(T0[None, :3, 3], matrix_to_quat(T0[:3, :3])[None])
+                # the goal is fixed in the DMP's frame: its forcing scales are too
+                self._scales = (self.dmp.position.goal_scale(self._goal_pos, self.state.position.y0),
+                                self.dmp.orientation.goal_scale(self._goal_quat, self.state.orientation.y0))
             else:  # tick k is y(k dt), as the source's k-th target is k control steps after its first
-                self.state = self.dmp.step(self.state, self._goal_pos, self._goal_quat, CONTROL_DT)
+                self.state = self.dmp.step(self.state, self._goal_pos, self._goal_quat, CONTROL_DT,
+                                           scales=self._scales)
             y = pose_from_pos_quat(self.state.position.y[0], self.state.orientation.y[0]).numpy()
         return T_frame @ y
 
