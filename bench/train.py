@@ -7,7 +7,8 @@ mgtorch's own SequenceDataset/DataLoader, so the figure includes batching. Per p
 settings (bc_rnn: batch 100, sequence 10; diffusion: batch 256, horizon 16, the published U-Net (256, 512, 1024)
 and the compact preset): optimiser steps per second and samples per second (steps x batch), then inference time
 per action chunk in closed loop (bc/bc_rnn: one action; diffusion: one DDIM denoising of a chunk of
-n_action_steps actions), median over repeated calls on real observations with batch 1.
+n_action_steps actions), median over repeated calls on real observations with batch 1. The "(bf16)" rows train
+as `train.py precision=bf16` does (autocast to bfloat16; inference stays fp32); the peers run fp32.
 --peers also runs, in the same run with the same shapes and thread count, robomimic 0.3.0's BC-RNN-GMM
 (bench/peers/robomimic_bc_rnn.py in bench/.venv-robomimic) and lerobot 0.4.4's DiffusionPolicy at the published
 size (bench/peers/lerobot_diffusion.py in bench/.venv-lerobot); `bash bench/setup_peers.sh` makes both venvs.
@@ -32,10 +33,12 @@ from models.optim import make_optimizer
 from models.registry import make_config, make_policy
 
 REPO = Path(__file__).resolve().parents[1]
-SETTINGS = {  # name -> (policy, overrides, batch size)
+SETTINGS = {  # name -> (policy, overrides, batch size[, precision])
     "bc": ("bc", {}, 100),
     "bc_rnn": ("bc_rnn", {}, 100),
+    "bc_rnn (bf16)": ("bc_rnn", {}, 100, "bf16"),
     "diffusion (published U-Net)": ("diffusion", {}, 256),
+    "diffusion (published, bf16)": ("diffusion", {}, 256, "bf16"),
     "diffusion (compact)": ("diffusion", {"down_dims": (64, 128, 256), "diffusion_step_embed_dim": 64,
                                           "num_inference_steps": 8}, 256),
     "diffusion (compact, 4 DDIM)": ("diffusion", {"down_dims": (64, 128, 256), "diffusion_step_embed_dim": 64,
@@ -43,7 +46,8 @@ SETTINGS = {  # name -> (policy, overrides, batch size)
 }
 
 
-def train_speed(name: str, overrides: dict, batch_size: int, data: Path, seconds: float) -> dict:
+def train_speed(name: str, overrides: dict, batch_size: int, data: Path, seconds: float,
+                precision: str = "fp32") -> dict:
     cfg = make_config(name, overrides)
     ds = SequenceDataset(data, seq_len=cfg.seq_len, pad_before=cfg.pad_before, pad_after=cfg.pad_after)
     policy = make_policy(name, cfg, ds.obs_dim, ds.action_dim)
@@ -54,7 +58,8 @@ def train_speed(name: str, overrides: dict, batch_size: int, data: Path, seconds
                         generator=torch.Generator().manual_seed(0))
 
     def step(batch: dict) -> None:
-        loss = policy.compute_loss(batch)["loss"]
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):  # as train.py precision=
+            loss = policy.compute_loss(batch)["loss"].float()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -138,8 +143,8 @@ def main() -> None:
           f"{'chunk':>5}")
     rows = {}
     for label in args.only or SETTINGS:
-        name, overrides, bs = SETTINGS[label]
-        r = rows[label] = train_speed(name, overrides, bs, data, args.seconds)
+        name, overrides, bs, *precision = SETTINGS[label]
+        r = rows[label] = train_speed(name, overrides, bs, data, args.seconds, *precision)
         print(f"{label:<30} {r['params']:>10,} {bs:>5} {r['steps_per_s']:>8.2f} {r['samples_per_s']:>10.0f} "
               f"{r['ms_per_chunk']:>9.2f} {r['chunk']:>5}", flush=True)
     if args.peers and "bc_rnn" in rows:
@@ -148,7 +153,9 @@ def main() -> None:
             ratio = rows["bc_rnn"]["steps_per_s"] / peer["iters_per_s"]
             print(f"{peer['peer']:<30} {peer['params']:>10,} {peer['batch_size']:>5} {peer['iters_per_s']:>8.2f} "
                   f"{peer['iters_per_s'] * peer['batch_size']:>10.0f}")
-            print(f"ratio bc_rnn mgtorch / robomimic iterations/s: {ratio:.2f}x (goal >= 1.5x)")
+            print(f"ratio bc_rnn mgtorch / robomimic iterations/s: fp32 {ratio:.2f}x" + (
+                f", bf16 {rows['bc_rnn (bf16)']['steps_per_s'] / peer['iters_per_s']:.2f}x" if "bc_rnn (bf16)" in rows
+                else "") + " (goal >= 1.5x)")
     published = "diffusion (published U-Net)"
     if args.peers and published in rows:
         ours = rows[published]
@@ -156,9 +163,11 @@ def main() -> None:
         if peer is not None:
             print(f"{peer['peer']:<30} {peer['params']:>10,} {peer['batch_size']:>5} {peer['steps_per_s']:>8.2f} "
                   f"{peer['steps_per_s'] * peer['batch_size']:>10.0f} {peer['ms_per_chunk']:>9.2f} {8:>5}")
-            print(f"ratio diffusion (published) mgtorch / lerobot steps/s: "
-                  f"{ours['steps_per_s'] / peer['steps_per_s']:.2f}x (goal >= 1x); ms per chunk "
-                  f"{ours['ms_per_chunk']:.0f} vs {peer['ms_per_chunk']:.0f}")
+            bf16 = rows.get("diffusion (published, bf16)")
+            print(f"ratio diffusion (published) mgtorch / lerobot steps/s: fp32 "
+                  f"{ours['steps_per_s'] / peer['steps_per_s']:.2f}x" +
+                  (f", bf16 {bf16['steps_per_s'] / peer['steps_per_s']:.2f}x" if bf16 else "") +
+                  f" (goal >= 1x); ms per chunk {ours['ms_per_chunk']:.0f} vs {peer['ms_per_chunk']:.0f}")
 
 
 if __name__ == "__main__":

@@ -273,3 +273,16 @@ def test_eval_writes_rollout_videos(demo_file: Path, tmp_path: Path) -> None:
     assert [v.name for v in videos] == ["best_ep0_fail.mp4"]  # only the first episode; 6 steps cannot succeed
     frames = list(imageio.get_reader(videos[0], format="FFMPEG").iter_data())  # its len() is inf
     assert len(frames) == 7 and frames[0].shape == (240, 320, 3)  # the reset frame plus one per step
+
+
+# --- precision ------------------------------------------------------------------------------------------------
+def test_bf16_training_learns_and_bad_precision_is_named(demo_file: Path, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="precision must be one of.*bf16"):
+        TrainConfig(precision="fp8")
+    out = tmp_path / "bf16"
+    summary = train(tiny_cfg("bc_rnn", demo_file, out, steps=30, precision="bf16", batch_size=16))
+    losses = [r["loss"] for r in records(out)]
+    assert summary["loss_finite"] and np.mean(losses[-5:]) < np.mean(losses[:5])
+    _, meta = load_policy(out / "last.pt")
+    weights = torch.load(out / "last.pt", weights_only=True)["state_dict"]
+    assert all(w.dtype != torch.bfloat16 for w in weights.values())  # the weights stay fp32

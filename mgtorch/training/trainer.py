@@ -38,6 +38,8 @@ from models.checkpoint import load_policy, save_policy
 from models.optim import lr_lambda, make_optimizer
 from models.registry import get_spec, make_config, make_policy
 
+PRECISIONS = ("fp32", "bf16")
+
 
 @dataclass
 class DataConfig:
@@ -69,6 +71,9 @@ class TrainConfig:
     log_every: int = 50  # a metrics record every N steps (and at every evaluation and the last step)
     wandb: str = "offline"  # disabled | offline | online
     videos: int = 0  # record the first N rollouts of each evaluation as MP4 (<out>/videos; needs offscreen GL)
+    # fp32 | bf16: bf16 runs the forward pass under torch.autocast (bfloat16 matmuls and convolutions, fp32
+    # weights, optimiser and loss reductions); on CPUs with AMX / AVX512-BF16 it trains several times faster
+    precision: str = "fp32"
 
     def __post_init__(self) -> None:
         if self.mode not in ("train", "eval"):
@@ -82,6 +87,8 @@ class TrainConfig:
                 raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
         if not isinstance(self.resume, bool):
             raise ConfigError(f"resume must be true or false, got {self.resume!r}")
+        if self.precision not in PRECISIONS:
+            raise ConfigError(f"precision must be one of {list(PRECISIONS)}, got {self.precision!r}")
         if self.wandb not in WANDB_MODES:
             raise ConfigError(f"wandb must be one of {list(WANDB_MODES)}, got {self.wandb!r}")
         get_spec(self.policy.name)  # unknown policy fails at start-up
@@ -150,7 +157,7 @@ def _run_settings(cfg: TrainConfig, pcfg: Any) -> dict[str, Any]:
     """What a resumed run must share with the checkpoint (steps, evaluation and logging may change)."""
     return fingerprint({"task": dataclasses.asdict(cfg.task), "policy": cfg.policy.name,
                         "policy_config": dataclasses.asdict(pcfg), "data": str(cfg.data_path().resolve()),
-                        "seed": cfg.seed, "batch_size": cfg.batch_size})
+                        "seed": cfg.seed, "batch_size": cfg.batch_size, "precision": cfg.precision})
 
 
 def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dict[str, Any]:
@@ -215,7 +222,8 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
             for indices in epoch_batches(len(dataset), cfg.batch_size, cfg.seed, epoch)[done:]:
                 # collated here, not by a DataLoader: each DataLoader iterator draws from the global RNG
                 batch = default_collate([dataset[i] for i in indices])
-                loss = policy.compute_loss(batch)["loss"]
+                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.precision == "bf16"):
+                    loss = policy.compute_loss(batch)["loss"].float()
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"loss became {loss.item()} at step {progress.step}")
                 optimizer.zero_grad(set_to_none=True)
