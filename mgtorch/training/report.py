@@ -10,13 +10,10 @@ The plot shows the best success rate (the maximum over a run's evaluations, as M
 
 from __future__ import annotations
 
-import argparse
-import csv
-import json
 import statistics
 from pathlib import Path
 
-from mgtorch.errors import DatasetError
+from mgtorch.reporting import find_json, grouped_bars, report_main, write_tables
 
 KEYS = ("task", "variant", "policy", "adapt")
 COLUMNS = (*KEYS, "n_seeds", "seeds", "steps", "eval_episodes", "success_mean", "success_std",
@@ -25,17 +22,8 @@ COLUMNS = (*KEYS, "n_seeds", "seeds", "steps", "eval_episodes", "success_mean", 
 
 def collect(roots: list[Path]) -> list[dict]:
     """Every summary.json under ``roots`` (a root may also be a summary.json itself), one dict each."""
-    runs = []
-    for root in roots:
-        files = [root] if root.name == "summary.json" else sorted(root.rglob("summary.json"))
-        for f in files:
-            s = json.loads(f.read_text())
-            s["path"] = str(f.parent)
-            runs.append(s)
-    if not runs:
-        raise DatasetError(f"no summary.json under {[str(r) for r in roots]}; run `python train.py` (or a "
-                           f"`-m seed=0,1,2` sweep) first")
-    return runs
+    found = find_json(roots, "summary.json", "run `python train.py` (or a `-m seed=0,1,2` sweep) first")
+    return [{**s, "path": str(folder)} for folder, s in found]
 
 
 def _mean_std(values: list[float | None]) -> tuple[float | str, float | str]:
@@ -87,60 +75,25 @@ def markdown(rows: list[dict]) -> str:
 
 
 def bar_plot(rows: list[dict], path: Path) -> None:
-    import matplotlib
+    def best(group: tuple, policy: str) -> tuple[float, float] | None:
+        hit = [r for r in rows if (r["task"], r["variant"], r["adapt"]) == group and r["policy"] == policy]
+        if not hit or hit[0]["best_success_mean"] == "":
+            return None
+        std = hit[0]["best_success_std"]
+        return 100 * float(hit[0]["best_success_mean"]), 100 * float(std) if std != "" else 0.0
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    groups = sorted({(r["task"], r["variant"], r["adapt"]) for r in rows})
-    policies = sorted({r["policy"] for r in rows})
-    width = 0.8 / max(len(policies), 1)
-    fig, ax = plt.subplots(figsize=(max(6, 1.6 * len(groups)), 4))
-    for j, p in enumerate(policies):
-        xs, ys, errs = [], [], []
-        for i, g in enumerate(groups):
-            hit = [r for r in rows if (r["task"], r["variant"], r["adapt"]) == g and r["policy"] == p]
-            if hit and hit[0]["best_success_mean"] != "":
-                xs.append(i + (j - (len(policies) - 1) / 2) * width)
-                ys.append(100 * float(hit[0]["best_success_mean"]))
-                std = hit[0]["best_success_std"]
-                errs.append(100 * float(std) if std != "" else 0.0)
-        bars = ax.bar(xs, ys, width, yerr=errs, capsize=3, label=p)
-        ax.bar_label(bars, fmt="%.0f", fontsize=7)
-    ax.set_xticks(range(len(groups)), [f"{t} {v}\n{a or '-'}" for t, v, a in groups])
-    ax.set_ylabel("best success rate (%)")
-    ax.set_ylim(0, 105)
-    ax.legend(title="policy", loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    ax.set_title("Policy success rate by dataset (mean ± sample std over seeds)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    grouped_bars(path, sorted({(r["task"], r["variant"], r["adapt"]) for r in rows}),
+                 sorted({r["policy"] for r in rows}), best, lambda g: f"{g[0]} {g[1]}\n{g[2] or '-'}",
+                 "best success rate (%)", "policy", "Policy success rate by dataset (mean ± sample std over seeds)")
 
 
 def write_report(roots: list[Path], out: Path) -> tuple[Path, Path, Path]:
     rows = aggregate(collect(roots))
-    out.mkdir(parents=True, exist_ok=True)
-    md, csv_path, png = out / "success_rates.md", out / "success_rates.csv", out / "success_rates.png"
-    md.write_text(markdown(rows))
-    with csv_path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
-        w.writeheader()
-        w.writerows(rows)
+    md, csv_path = write_tables(out, "success_rates", markdown(rows), rows, COLUMNS)
+    png = out / "success_rates.png"
     bar_plot(rows, png)
     return md, csv_path, png
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("roots", nargs="+", type=Path, help="run folders or folders to search for summary.json")
-    p.add_argument("--out", type=Path, default=Path("data/reports/training"))
-    args = p.parse_args()
-    from mgtorch.cli import run_cli
-
-    paths = run_cli(lambda: write_report(args.roots, args.out))
-    print(Path(paths[0]).read_text())
-    print("\n".join(f"[mgtorch] wrote {x}" for x in paths))
-
-
 if __name__ == "__main__":
-    main()
+    report_main(__doc__, "summary.json", "data/reports/training", write_report)
