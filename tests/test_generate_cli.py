@@ -244,3 +244,24 @@ def test_rejected_rerun_leaves_the_existing_run_intact(baseline: Path, error_run
     assert error_runs["existing_out"][0] == 2
     assert len(read_demos(baseline / "demo.hdf5")) == NUM_DEMOS
     assert json.loads((baseline / "stats.json").read_text())["num_success"] == NUM_DEMOS
+
+
+def test_report_tabulates_the_run(baseline: Path, tmp_path: Path) -> None:
+    import csv
+
+    import matplotlib.image
+
+    proc = subprocess.run([sys.executable, "-m", "mgtorch.datagen.report", str(baseline), "--out", str(tmp_path)],
+                          cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    stats = json.loads((baseline / "stats.json").read_text())
+    with (tmp_path / "generation_rates.csv").open() as f:
+        (row,) = list(csv.DictReader(f))
+    assert (row["task"], row["adapt"], int(row["num_success"]), int(row["num_attempts"])) == (
+        "stack", "transform", stats["num_success"], stats["num_attempts"])
+    assert float(row["success_rate"]) == pytest.approx(stats["success_rate"])
+    assert f"| {100 * stats['success_rate']:.1f} |" in (tmp_path / "generation_rates.md").read_text()
+    assert matplotlib.image.imread(tmp_path / "generation_rates.png").ndim == 3
+    missing = subprocess.run([sys.executable, "-m", "mgtorch.datagen.report", str(tmp_path / "none")], cwd=REPO,
+                             capture_output=True, text=True, timeout=120)
+    assert missing.returncode == 2 and "no stats.json" in missing.stderr
