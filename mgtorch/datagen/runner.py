@@ -206,7 +206,7 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
 
 
 def _attempts(pool, start: int, stop: int, workers: int):
-    """Results of attempts start, start+1, ... in order. With a pool, a window of 4 attempts per worker stays in
+    """Results of attempts start, start+1, ... in order. With a pool, a window of 16 attempts per worker stays in
     flight, so no worker idles at a batch boundary; attempts still running when the caller stops are dropped."""
     if pool is None:
         yield from map(_run_attempt, range(start, stop))
@@ -214,7 +214,7 @@ def _attempts(pool, start: int, stop: int, workers: int):
     pending: deque = deque()
     nxt = start
     while pending or nxt < stop:
-        while nxt < stop and len(pending) < 4 * workers:
+        while nxt < stop and len(pending) < 16 * workers:
             pending.append(pool.apply_async(_run_attempt, (nxt,)))
             nxt += 1
         yield pending.popleft().get()
