@@ -39,10 +39,10 @@ SETTINGS = {  # name -> (policy, overrides, batch size[, precision])
     "bc_rnn (bf16)": ("bc_rnn", {}, 100, "bf16"),
     "diffusion (published U-Net)": ("diffusion", {}, 256),
     "diffusion (published, bf16)": ("diffusion", {}, 256, "bf16"),
-    "diffusion (compact)": ("diffusion", {"down_dims": (64, 128, 256), "diffusion_step_embed_dim": 64,
-                                          "num_inference_steps": 8}, 256),
-    "diffusion (compact, 4 DDIM)": ("diffusion", {"down_dims": (64, 128, 256), "diffusion_step_embed_dim": 64,
-                                                  "num_inference_steps": 4}, 256),
+    "diffusion (compact)": ("diffusion", {"down_dims": (64, 128), "diffusion_step_embed_dim": 64,
+                                          "num_inference_steps": 4}, 256),
+    "diffusion (3 levels, 8 DDIM)": ("diffusion", {"down_dims": (64, 128, 256), "diffusion_step_embed_dim": 64,
+                                                   "num_inference_steps": 8}, 256),
 }
 
 
@@ -80,6 +80,9 @@ def train_speed(name: str, overrides: dict, batch_size: int, data: Path, seconds
     elapsed = time.perf_counter() - t0
     policy.eval()
     obs = ds.obs[0]
+    with torch.no_grad():  # warm-up of the inference path
+        policy.reset()
+        policy.act(torch.from_numpy(obs[0])[None])
     chunk = getattr(cfg, "n_action_steps", 1)
     times = []
     for rep in range(7 if name == "diffusion" else 50):

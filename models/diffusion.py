@@ -27,9 +27,9 @@ BETA_SCHEDULES = ("squaredcos_cap_v2", "linear", "scaled_linear")
 
 # Published low-dim sizes are the field defaults; this preset is for CPU rollouts (see the models report).
 COMPACT: dict[str, Any] = {
-    "down_dims": (64, 128, 256),
+    "down_dims": (64, 128),  # two levels: a third (256 channels) tripled the per-call cost on CPU
     "diffusion_step_embed_dim": 64,
-    "num_inference_steps": 8,
+    "num_inference_steps": 4,
 }
 
 

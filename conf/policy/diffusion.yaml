@@ -1,6 +1,6 @@
 # CPU-sized preset (models/diffusion.py COMPACT); drop these overrides for the published sizes.
 name: diffusion
 overrides:
-  down_dims: [64, 128, 256]
+  down_dims: [64, 128]
   diffusion_step_embed_dim: 64
-  num_inference_steps: 8
+  num_inference_steps: 4
