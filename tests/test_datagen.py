@@ -1,9 +1,9 @@
-"""The generation pipeline below the job: segmentation, boundary offsets, source selection, source loading,
-config validation and one generation attempt (mgtorch/datagen/{source,selection,config,generator}.py).
+"""The generation pipeline below the job: segmentation, boundary offsets, source loading, config validation
+and one generation attempt (mgtorch/datagen/{source,config,generator}.py; selection: tests/test_selection.py).
 
-Math is checked against hand computation (poses built with known offsets and angles), random choices
-statistically over many draws, and the attempt against first principles: replaying a source demo from its
-own initial state without noise or transit must reproduce its controller targets.
+Boundaries are checked against hand-made signals, offsets statistically over many draws, and the attempt
+against first principles: replaying a source demo from its own initial state without noise or transit must
+reproduce its controller targets.
 """
 
 from __future__ import annotations
@@ -17,13 +17,12 @@ from mgtorch.adapt.base import get_adapter
 from mgtorch.data.robomimic_io import list_demos, read_dataset, read_episode, write_dataset
 from mgtorch.datagen.config import DatagenConfig, GenerateConfig
 from mgtorch.datagen.generator import generate_attempt
-from mgtorch.datagen.selection import SELECTION, SelectionContext, get_selection, pose_distance
 from mgtorch.datagen.source import SourceDemo, load_source_demos, offset_boundaries, subtask_boundaries
 from mgtorch.demos.record import record_source_demos
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.registry import get_task
 from mgtorch.envs.task import SubtaskSpec
-from mgtorch.errors import ConfigError, DatasetError, UnknownNameError
+from mgtorch.errors import ConfigError, DatasetError
 
 NUM_SOURCES = {"stack": 4, "square": 3}
 
@@ -57,23 +56,6 @@ def stack_sources(stack_source: Path, stack_env: ManipulationEnv) -> list[Source
 
 
 # ------------------------------------------------------------------------------------------- helpers
-
-
-def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rodrigues in numpy (independent of mgtorch.geometry)."""
-    n = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
-    K = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * K @ K
-
-
-def pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, p
-    return T
-
-
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    return rotation(rng.normal(size=3), rng.uniform(0.0, np.pi))
 
 
 def specs(*ranges: tuple[int, int]) -> tuple[SubtaskSpec, ...]:
@@ -157,97 +139,6 @@ def test_offset_boundaries_clamped_near_the_end_stay_ordered_and_non_empty() -> 
         assert out[0][0] == 0 and out[-1][1] == 100
         assert all(out[i][1] == out[i + 1][0] for i in range(len(out) - 1))
         assert all(s < e for s, e in out)
-
-
-# ------------------------------------------------------------------------------------------ selection
-
-
-def test_pose_distance_matches_hand_computation() -> None:
-    rng = np.random.default_rng(0)
-    cur = pose(random_rotation(rng), rng.normal(size=3))
-    dists = rng.uniform(0.0, 0.5, 6)
-    angles = rng.uniform(0.0, np.pi - 1e-3, 6)
-    units = rng.normal(size=(6, 3))
-    units /= np.linalg.norm(units, axis=-1, keepdims=True)
-    # source i: displaced by dists[i] along a unit vector, turned by angles[i] about a random axis
-    src = np.stack([pose(rotation(rng.normal(size=3), a) @ cur[:3, :3], cur[:3, 3] + d * u)
-                    for d, a, u in zip(dists, angles, units, strict=True)])
-    for wp, wr in [(1.0, 1.0), (2.0, 0.5), (0.0, 1.0), (1.0, 0.0)]:
-        np.testing.assert_allclose(pose_distance(src, cur, wp, wr), wp * dists + wr * angles, atol=1e-7)
-    np.testing.assert_allclose(pose_distance(cur[None], cur, 1.0, 1.0), [0.0], atol=1e-7)
-
-
-# distances of 8 candidates from the current pose (positions along x, same orientation): nearest 3 are 3, 1, 6
-OFFSETS = np.array([0.5, 0.1, 0.7, 0.05, 0.3, 0.9, 0.2, 0.6])
-
-
-def candidates(cur: np.ndarray) -> np.ndarray:
-    return np.stack([pose(cur[:3, :3], cur[:3, 3] + [x, 0.0, 0.0]) for x in OFFSETS])
-
-
-def context(strategy: str, nn_k: int, src: np.ndarray, cur: np.ndarray, **kw: float) -> SelectionContext:
-    far = np.stack([pose(np.eye(3), [5.0, 5.0, 5.0])] * len(src))  # the pose the strategy must not look at
-    if strategy == "nearest_neighbor_object":
-        return SelectionContext(src, cur, far, np.eye(4), nn_k=nn_k, **kw)
-    return SelectionContext(far, np.eye(4), src, cur, nn_k=nn_k, **kw)
-
-
-def draw(strategy: str, ctx: SelectionContext, n: int, seed: int = 0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    fn = get_selection(strategy)
-    return np.array([fn(ctx, rng) for _ in range(n)])
-
-
-NN = ["nearest_neighbor_object", "nearest_neighbor_robot_distance"]
-
-
-@pytest.mark.parametrize("strategy", NN)
-def test_nearest_neighbour_uniform_among_k_nearest(strategy: str) -> None:
-    rng = np.random.default_rng(0)
-    cur = pose(random_rotation(rng), rng.normal(size=3))
-    n = 3000
-    picks = draw(strategy, context(strategy, 3, candidates(cur), cur), n)
-    values, counts = np.unique(picks, return_counts=True)
-    assert set(values) == {3, 1, 6}
-    # binomial std of a frequency is ~0.009 here; 0.05 is > 5 sigma
-    np.testing.assert_allclose(counts / n, 1 / 3, atol=0.05)
-
-
-@pytest.mark.parametrize("strategy", NN)
-def test_nearest_neighbour_k1_and_k_beyond_candidates(strategy: str) -> None:
-    rng = np.random.default_rng(1)
-    cur = pose(random_rotation(rng), rng.normal(size=3))
-    src = candidates(cur)
-    assert set(draw(strategy, context(strategy, 1, src, cur), 50)) == {3}
-    assert set(draw(strategy, context(strategy, 50, src, cur), 2000)) == set(range(len(src)))
-
-
-@pytest.mark.parametrize("strategy", NN)
-def test_nearest_neighbour_weights_rotation(strategy: str) -> None:
-    rng = np.random.default_rng(2)
-    cur = pose(random_rotation(rng), rng.normal(size=3))
-    src = candidates(cur)
-    src[0] = pose(rotation([0.0, 0.0, 1.0], 1.0) @ cur[:3, :3], cur[:3, 3] + [0.01, 0.0, 0.0])  # near but turned
-    assert set(draw(strategy, context(strategy, 1, src, cur), 20)) == {3}
-    assert set(draw(strategy, context(strategy, 1, src, cur, rot_weight=0.0), 20)) == {0}
-
-
-def test_nearest_object_without_reference_object_falls_back_to_random() -> None:
-    ctx = SelectionContext(None, None, candidates(np.eye(4)), np.eye(4), nn_k=1)
-    assert set(draw("nearest_neighbor_object", ctx, 500)) == set(range(len(OFFSETS)))
-
-
-@pytest.mark.parametrize("strategy", sorted(SELECTION))
-def test_every_strategy_returns_a_valid_index(strategy: str) -> None:
-    cur = np.eye(4)
-    picks = draw(strategy, context(strategy, 3, candidates(cur), cur) if strategy in NN else
-                 SelectionContext(candidates(cur), cur, candidates(cur), cur), 200)
-    assert picks.dtype.kind == "i" and picks.min() >= 0 and picks.max() < len(OFFSETS)
-
-
-def test_unknown_strategy_raises() -> None:
-    with pytest.raises(UnknownNameError, match="unknown selection strategy 'nope'.*random"):
-        get_selection("nope")
 
 
 # ---------------------------------------------------------------------------------------- source files
