@@ -6,7 +6,6 @@ import pytest
 import torch
 
 from mgtorch import geometry
-from mgtorch.adapt import dmp as dmp_module
 from mgtorch.adapt.dmp import DMPConfig, OrientationDMP, PoseDMP, PositionDMP
 from mgtorch.errors import ConfigError
 
@@ -171,14 +170,15 @@ def test_fit_gradient_does_not_increase_error():
     assert refined == pytest.approx(min(losses), rel=1e-4)
 
 
-def test_so3_helpers_match_geometry():
+def test_orientation_error_is_the_log_of_the_relative_rotation():
     torch.manual_seed(2)
-    rv = torch.cat([torch.randn(64, 3, dtype=torch.float64), 1e-6 * torch.randn(4, 3, dtype=torch.float64)])
-    q = dmp_module._rotvec_to_quat(rv)
-    torch.testing.assert_close(q, geometry.axis_angle_to_quat(rv))
-    torch.testing.assert_close(dmp_module._quat_to_rotvec(q), geometry.quat_to_axis_angle(q))
-    torch.testing.assert_close(dmp_module._quat_to_rotvec(-q), geometry.quat_to_axis_angle(q))
-    torch.testing.assert_close(dmp_module._quat_mul(q, q.flip(0)), geometry.quat_multiply(q, q.flip(0)))
+    a = geometry.axis_angle_to_quat(torch.randn(64, 3, dtype=torch.float64))
+    b = geometry.axis_angle_to_quat(torch.randn(64, 3, dtype=torch.float64))
+    err = OrientationDMP(64).double()._error(a, b)
+    R = geometry.quat_to_matrix(a) @ geometry.quat_to_matrix(b).transpose(-1, -2)
+    torch.testing.assert_close(geometry.axis_angle_to_matrix(err), R)  # exp(err) b = a
+    assert (err.norm(dim=-1) <= math.pi + 1e-12).all()  # the shortest arc
+    torch.testing.assert_close(OrientationDMP(64).double()._error(-a, b), err)  # q and -q are one rotation
 
 
 def test_pose_dmp_with_4x4_poses():
@@ -221,7 +221,7 @@ def test_fit_rejects_wrong_batch():
 
 def test_orientation_error_gradient_is_finite_at_a_half_turn():
     q = torch.tensor([[0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]], dtype=torch.float64, requires_grad=True)
-    dmp_module._quat_to_rotvec(q).sum().backward()
+    OrientationDMP(2).double()._error(q, torch.tensor([[0.0, 0.0, 0.0, 1.0]] * 2, dtype=torch.float64)).sum().backward()
     assert torch.isfinite(q.grad).all()
 
 

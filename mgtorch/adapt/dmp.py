@@ -48,7 +48,7 @@ import torch
 from torch import Tensor, nn
 
 from mgtorch.errors import ConfigError
-from mgtorch.geometry import quat_conjugate, quat_multiply
+from mgtorch.geometry import axis_angle_to_quat, quat_conjugate, quat_multiply, quat_to_axis_angle
 
 GoalFn = Callable[[int, Tensor, float], Tensor]
 
@@ -297,10 +297,10 @@ class OrientationDMP(_DMP):
         super().__init__(batch_size, 3, config)
 
     def _error(self, a: Tensor, b: Tensor) -> Tensor:
-        return _quat_to_rotvec(_quat_mul(a, _quat_conj(b)))
+        return quat_to_axis_angle(quat_multiply(a, quat_conjugate(b)))  # shortest arc; finite gradients at pi
 
     def _integrate(self, y: Tensor, v: Tensor, dt: float) -> Tensor:
-        q = _quat_mul(_rotvec_to_quat(dt * v), y)
+        q = quat_multiply(axis_angle_to_quat(dt * v), y)
         return q / q.norm(dim=-1, keepdim=True)
 
 
@@ -384,32 +384,3 @@ class PoseDMP(nn.Module):
         return torch.stack(ps, dim=1), torch.stack(qs, dim=1)
 
     forward = rollout
-
-
-# --- SO(3) helpers, quaternions (x, y, z, w). The product and conjugate are geometry's; the exp/log pair stays
-# local because it keeps gradients finite at a half turn, which the orientation DMP's error passes through.
-_quat_mul = quat_multiply
-_quat_conj = quat_conjugate
-
-
-def _rotvec_to_quat(r: Tensor) -> Tensor:
-    """exp(r / 2): rotation vector [..., 3] -> unit quaternion [..., 4]; smooth (Taylor) at r = 0."""
-    sq = (r * r).sum(-1, keepdim=True)
-    small = sq < 1e-8
-    theta = torch.sqrt(torch.where(small, torch.ones_like(sq), sq))
-    k = torch.where(small, 0.5 - sq / 48.0, torch.sin(0.5 * theta) / theta)
-    w = torch.where(small, 1.0 - sq / 8.0, torch.cos(0.5 * theta))
-    return torch.cat([r * k, w], dim=-1)
-
-
-def _quat_to_rotvec(q: Tensor) -> Tensor:
-    """2 log(q): quaternion [..., 4] -> rotation vector [..., 3] of the shortest arc (angle <= pi)."""
-    q = torch.where(q[..., 3:] < 0, -q, q)
-    v, w = q[..., :3], q[..., 3:]
-    sq = (v * v).sum(-1, keepdim=True)
-    small = sq < 1e-8
-    # Both branches are kept finite (w = 0 at a half turn) so the unused one cannot turn gradients into NaN.
-    ones = torch.ones_like(sq)
-    n, w_safe = torch.sqrt(torch.where(small, ones, sq)), torch.where(small, w, ones)
-    k = torch.where(small, 2.0 / w_safe * (1.0 - sq / (3.0 * w_safe**2)), 2.0 * torch.atan2(n, w) / n)
-    return v * k
