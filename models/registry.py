@@ -9,7 +9,8 @@ import dataclasses
 from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
-from mgtorch.errors import ConfigError, UnknownNameError
+from mgtorch.errors import ConfigError
+from mgtorch.registry import Registry
 from models.base import PolicyBase, PolicyConfig, config_from_dict
 
 
@@ -18,7 +19,7 @@ class PolicySpec(NamedTuple):
     policy_cls: type[PolicyBase]
 
 
-POLICIES: dict[str, PolicySpec] = {}
+POLICIES: Registry[PolicySpec] = Registry("policy", "unknown policy {name!r}; known policies are {choices}")
 
 
 def register_policy(name: str, config_cls: type[PolicyConfig]) -> Callable[[type[PolicyBase]], type[PolicyBase]]:
@@ -27,16 +28,13 @@ def register_policy(name: str, config_cls: type[PolicyConfig]) -> Callable[[type
     def decorate(policy_cls: type[PolicyBase]) -> type[PolicyBase]:
         if name in POLICIES:
             raise ValueError(f"policy {name!r} is registered twice")
-        POLICIES[name] = PolicySpec(config_cls, policy_cls)
+        POLICIES.add(name, PolicySpec(config_cls, policy_cls))
         return policy_cls
 
     return decorate
 
 
-def get_spec(name: str) -> PolicySpec:
-    if name not in POLICIES:
-        raise UnknownNameError(f"unknown policy {name!r}; known policies are {sorted(POLICIES)}")
-    return POLICIES[name]
+get_spec = POLICIES.lookup
 
 
 def make_config(name: str, cfg: PolicyConfig | Mapping[str, Any] | None = None) -> PolicyConfig:

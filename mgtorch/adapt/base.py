@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mgtorch.errors import UnknownNameError
+from mgtorch.registry import Registry
 
 if TYPE_CHECKING:
     from mgtorch.envs.base import ManipulationEnv
@@ -64,15 +64,8 @@ class Adapter(ABC):
         equivalent: T_obj_now is the body pose times it). Methods that re-read the object online apply it."""
 
 
-ADAPTERS: dict[str, Callable[..., Adapter]] = {}
-
-
-def register_adapter(name: str) -> Callable[[type[Adapter]], type[Adapter]]:
-    def deco(cls: type[Adapter]) -> type[Adapter]:
-        ADAPTERS[name] = cls
-        return cls
-
-    return deco
+ADAPTERS: Registry[Callable[..., Adapter]] = Registry("adaptation method")
+register_adapter = ADAPTERS.register
 
 
 def get_adapter(name: str, **kwargs: object) -> Adapter:
@@ -80,6 +73,4 @@ def get_adapter(name: str, **kwargs: object) -> Adapter:
     import mgtorch.adapt.replay  # noqa: F401
     import mgtorch.adapt.transform  # noqa: F401
 
-    if name not in ADAPTERS:
-        raise UnknownNameError(f"unknown adaptation method {name!r}; choose one of {sorted(ADAPTERS)}")
-    return ADAPTERS[name](**kwargs)
+    return ADAPTERS.lookup(name)(**kwargs)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mgtorch.errors import UnknownNameError
+from mgtorch.registry import Registry
 
 
 @dataclass
@@ -29,21 +29,9 @@ class SelectionContext:
 
 
 Strategy = Callable[[SelectionContext, np.random.Generator], int]
-SELECTION: dict[str, Strategy] = {}
-
-
-def register_selection(name: str) -> Callable[[Strategy], Strategy]:
-    def deco(fn: Strategy) -> Strategy:
-        SELECTION[name] = fn
-        return fn
-
-    return deco
-
-
-def get_selection(name: str) -> Strategy:
-    if name not in SELECTION:
-        raise UnknownNameError(f"unknown selection strategy {name!r}; choose one of {sorted(SELECTION)}")
-    return SELECTION[name]
+SELECTION: Registry[Strategy] = Registry("selection strategy")
+register_selection = SELECTION.register
+get_selection = SELECTION.lookup
 
 
 def symmetry_turns(n: int) -> np.ndarray:

@@ -14,25 +14,13 @@ import numpy as np
 from mgtorch.demos.motion import R_DOWN, hold, move_to, nearest_symmetric_yaw, rot_z, servo_object, yaw_of
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.tasks.stack import HALF_A, HALF_B
-from mgtorch.errors import UnknownNameError
+from mgtorch.registry import Registry
 
 OPEN, CLOSE = -1.0, 1.0
 Script = Callable[[ManipulationEnv, np.random.Generator], Iterator[np.ndarray]]
-SCRIPTS: dict[str, Script] = {}
-
-
-def register_script(task: str) -> Callable[[Script], Script]:
-    def deco(fn: Script) -> Script:
-        SCRIPTS[task] = fn
-        return fn
-
-    return deco
-
-
-def get_script(task: str) -> Script:
-    if task not in SCRIPTS:
-        raise UnknownNameError(f"no scripted demonstrator for task {task!r}; available: {sorted(SCRIPTS)}")
-    return SCRIPTS[task]
+SCRIPTS: Registry[Script] = Registry("demonstrator", "no scripted demonstrator for task {name!r}; available: {choices}")
+register_script = SCRIPTS.register
+get_script = SCRIPTS.lookup
 
 
 def _pause(env: ManipulationEnv, rng: np.random.Generator, gripper: float) -> Iterator[np.ndarray]:
