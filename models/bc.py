@@ -6,13 +6,13 @@ import dataclasses
 
 import torch
 
-from models.base import PolicyBase, PolicyConfig, check_int, check_int_tuple
-from models.heads import check_head_fields, make_head, mlp
+from models.base import PolicyBase, check_int, check_int_tuple
+from models.heads import HeadConfig, make_head, mlp
 from models.registry import register_policy
 
 
 @dataclasses.dataclass
-class BCConfig(PolicyConfig):
+class BCConfig(HeadConfig):
     """robomimic BC low-dim defaults: MLP (1024, 1024) ReLU, tanh actions, MSE, Adam 1e-4.
 
     ``head="gmm"`` gives BC-GMM (robomimic ``gmm.enabled``) with the same backbone.
@@ -20,16 +20,12 @@ class BCConfig(PolicyConfig):
 
     hidden_dims: tuple[int, ...] = (1024, 1024)
     head: str = "deterministic"
-    gmm_num_modes: int = 5
-    gmm_min_std: float = 1e-4
-    gmm_eval_mode: str = "low_noise"
     seq_len: int = 1
     lr: float = 1e-4
 
     def __post_init__(self) -> None:
         super().__post_init__()
         check_int_tuple(self, "hidden_dims")
-        check_head_fields(self)
         check_int(self, "seq_len")
 
     @property

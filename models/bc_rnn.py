@@ -13,22 +13,18 @@ import torch
 from torch import nn
 
 from mgtorch.errors import DatasetError
-from models.base import PolicyBase, PolicyConfig, check_float, check_int
-from models.heads import check_head_fields, make_head
+from models.base import PolicyBase, check_float, check_int
+from models.heads import HeadConfig, make_head
 from models.registry import register_policy
 
 
 @dataclasses.dataclass
-class BCRNNConfig(PolicyConfig):
+class BCRNNConfig(HeadConfig):
     """robomimic BC-RNN-GMM low-dim: LSTM 2 x 400, sequence 10, GMM 5 modes, min std 1e-4, Adam 1e-3."""
 
     rnn_hidden_dim: int = 400
     rnn_num_layers: int = 2
     rnn_dropout: float = 0.0
-    head: str = "gmm"
-    gmm_num_modes: int = 5
-    gmm_min_std: float = 1e-4
-    gmm_eval_mode: str = "low_noise"
     seq_len: int = 10
     lr: float = 1e-3
 
@@ -37,7 +33,6 @@ class BCRNNConfig(PolicyConfig):
         check_int(self, "rnn_hidden_dim")
         check_int(self, "rnn_num_layers")
         check_float(self, "rnn_dropout", 0.0, 1.0)
-        check_head_fields(self)
         check_int(self, "seq_len")
 
     @property

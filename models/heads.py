@@ -7,13 +7,15 @@ head (``"deterministic"`` or ``"gmm"``) is how BC becomes BC-GMM; no subclass pe
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from models.gmm import GMMHead
+from models.base import PolicyConfig, check_choice, check_float, check_int
+from models.gmm import GMM_SAMPLE_MODES, GMMHead
 
 HEADS = ("deterministic", "gmm")
 
@@ -54,12 +56,18 @@ def make_head(kind: str, in_dim: int, action_dim: int, num_modes: int, min_std: 
     return DeterministicHead(in_dim, action_dim)
 
 
-def check_head_fields(cfg: object) -> None:
-    """Validate the ``head`` / ``gmm_*`` fields that the BC configs share."""
-    from models.base import check_choice, check_float, check_int
-    from models.gmm import GMM_SAMPLE_MODES
+@dataclasses.dataclass
+class HeadConfig(PolicyConfig):
+    """The action-head fields the BC configs share: ``head`` and, for a GMM head, its modes and evaluation."""
 
-    check_choice(cfg, "head", HEADS)
-    check_int(cfg, "gmm_num_modes")
-    check_float(cfg, "gmm_min_std", 0.0, 1.0, low_open=True)
-    check_choice(cfg, "gmm_eval_mode", GMM_SAMPLE_MODES)
+    head: str = "gmm"
+    gmm_num_modes: int = 5
+    gmm_min_std: float = 1e-4
+    gmm_eval_mode: str = "low_noise"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_choice(self, "head", HEADS)
+        check_int(self, "gmm_num_modes")
+        check_float(self, "gmm_min_std", 0.0, 1.0, low_open=True)
+        check_choice(self, "gmm_eval_mode", GMM_SAMPLE_MODES)
