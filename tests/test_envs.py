@@ -153,7 +153,8 @@ def test_observation_keys_shapes_and_quaternions(task: str, variant: str) -> Non
         assert obs["object"].ndim == 1
         q = obs["robot0_eef_quat"]
         assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-9)
-        assert q[3] >= 0, "eef quaternion not in the w >= 0 hemisphere"
+        if _ == 0:
+            assert np.dot(q, np.roll(env.eef_quat_ref, -1)) >= 0, "eef quaternion not on the home orientation's side"
         T = env.eef_pose()
         np.testing.assert_allclose(_quat_matrix(q), T[:3, :3], atol=1e-9)  # (x, y, z, w), not MuJoCo's order
         np.testing.assert_allclose(obs["robot0_eef_pos"], T[:3, 3], atol=0)
@@ -168,6 +169,8 @@ def test_observation_keys_shapes_and_quaternions(task: str, variant: str) -> Non
                 np.testing.assert_allclose(obs["object"][ip:ip + 3], Tobj[:3, 3], atol=1e-12)
                 qo = obs["object"][iq:iq + 4]
                 assert np.linalg.norm(qo) == pytest.approx(1.0, abs=1e-9), f"{name} quaternion not unit"
+                if _ == 0:  # the episode's first observation: identity's side; later ones follow the last
+                    assert qo[3] >= 0, f"{name} quaternion not on identity's (w >= 0) side"
                 np.testing.assert_allclose(_quat_matrix(qo), Tobj[:3, :3], atol=1e-9)
         obs, _, _, _ = env.step(np.array([0.3, -0.2, 0.1, 0.1, -0.2, 0.3, -1.0]))
 
@@ -379,3 +382,25 @@ def test_square_success_predicate() -> None:
     _place(env, "nut", np.array([peg[0] - 0.15, peg[1], TABLE_Z + 0.008]))
     mujoco.mj_forward(env.model, env.data)
     assert not env.is_success(), "the nut on the table beside the peg is not"
+
+
+@pytest.mark.parametrize("task", ["stack", "square"])
+def test_quaternion_observations_are_continuous_over_a_demo(task: str) -> None:
+    """Along a scripted demo (gripper down, turning to the object's yaw) no quaternion observation jumps
+    between q and -q: a w >= 0 rule would, since the gripper-down orientation has w = 0."""
+    from mgtorch.demos.record import run_actions
+    from mgtorch.demos.scripted import get_script
+
+    env = make_env(task, "D0")
+    layout = OBJECT_OBS[task][1]
+    for seed in range(3):
+        env.reset(seed=seed)
+        rec, _ = run_actions(env, get_script(task)(env, np.random.default_rng([0, seed, 1])), env.task.horizon)
+        series = {"eef": np.asarray(rec.obs["robot0_eef_quat"])}
+        obj = np.asarray(rec.obs["object"])
+        series |= {name: obj[:, iq:iq + 4] for name, (_, iq) in layout.items()}
+        for name, q in series.items():
+            steps = np.sum(q[1:] * q[:-1], axis=1)  # cos of half the rotation between steps
+            assert steps.min() > 0.9, f"{task} seed {seed}: {name} quaternion jumps (dot {steps.min():.3f})"
+        w_rule = np.where(series["eef"][:, 3:] < 0, -series["eef"], series["eef"])  # the old rule, for contrast
+        assert np.sum(np.sum(w_rule[1:] * w_rule[:-1], axis=1) < 0) > 0, "the gripper never crossed w = 0"

@@ -64,6 +64,11 @@ def quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
     return np.array([q[1], q[2], q[3], q[0]])
 
 
+def quat_hemisphere(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """``q`` or ``-q`` (the same rotation), whichever lies on ``ref``'s side: ``dot(q, ref) >= 0``."""
+    return -q if float(np.dot(q, ref)) < 0 else q
+
+
 def pose_matrix(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = rot
@@ -97,6 +102,12 @@ class ManipulationEnv:
         self.finger_dofs = np.array([m.joint(j).dofadr[0] for j in FINGER_JOINTS])
         self.controller = OSCController(m, cfg.controller, self.arm_dofs, Q_HOME)
         self.site_id = self.controller.site_id
+        # The eef quaternion's sign reference: the site's orientation at the home joint angles (gripper down).
+        home = mujoco.MjData(m)
+        home.qpos[self.arm_qpos] = Q_HOME
+        mujoco.mj_kinematics(m, home)
+        self.eef_quat_ref = np.zeros(4)
+        mujoco.mju_mat2Quat(self.eef_quat_ref, home.site_xmat[self.site_id])
         self.body_ids = {name: m.body(name).id for name in self.task.objects}
         self.pad_geoms = (m.geom("left_pad").id, m.geom("right_pad").id)
         self.state_size = mujoco.mj_stateSize(m, STATE_SPEC)
@@ -106,6 +117,7 @@ class ManipulationEnv:
         self.last_gripper = -1.0
         self.perturb_dir = np.zeros(2)
         self._perturb_body = self.task.perturb_object if cfg.perturb == "dynamic" else ""
+        self._last_quats: dict[str, np.ndarray] = {}  # see observed_quat
 
     # --- episode -----------------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, variant: str | None = None) -> dict[str, np.ndarray]:
@@ -134,6 +146,7 @@ class ManipulationEnv:
         mujoco.mj_forward(m, d)
         self._check_stable()
         self.num_steps = 0
+        self._last_quats.clear()
         return self.observation()
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, dict]:
@@ -194,6 +207,7 @@ class ManipulationEnv:
                               f"got {state.shape}: was it recorded with another task or model?")
         mujoco.mj_setState(self.model, self.data, state, STATE_SPEC)
         mujoco.mj_forward(self.model, self.data)
+        self._last_quats.clear()
         p, R = self.controller.eef_pose(self.data)
         mid = self.controller.mocap_id
         R_t = np.zeros(9)
@@ -213,6 +227,20 @@ class ManipulationEnv:
             self.perturb_dir = d.copy() if self._perturb_body else np.zeros(2)
 
     # --- queries -------------------------------------------------------------------------------------------------
+    def observed_quat(self, key: str, q_wxyz: np.ndarray, ref_wxyz: np.ndarray) -> np.ndarray:
+        """The sign of quaternion observation ``key``: ``ref``'s side at an episode's first observation (after
+        `reset` / `set_state`), then the side of the previous observation of ``key``.
+
+        ``q`` and ``-q`` are the same rotation, but a policy sees a jump. A fixed rule (``w >= 0``) flips
+        wherever ``w`` crosses 0, and a gripper pointing down (a half turn about a horizontal axis) sits right
+        at ``w = 0``; any fixed reference still flips an object turned through a half turn from it. Following
+        the previous sign keeps every episode's observations continuous; observing the same state twice gives
+        the same value.
+        """
+        q = quat_hemisphere(np.asarray(q_wxyz, dtype=np.float64), self._last_quats.get(key, ref_wxyz))
+        self._last_quats[key] = q
+        return q
+
     def eef_pose(self) -> np.ndarray:
         """Measured end-effector (grip site) pose T_world_eef [4, 4]."""
         return pose_matrix(*self.controller.eef_pose(self.data))
@@ -250,11 +278,9 @@ class ManipulationEnv:
         q = d.qpos[self.arm_qpos]
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, d.site_xmat[self.site_id])
-        if quat[0] < 0:  # one hemisphere, so a policy never sees the q / -q jump
-            quat = -quat
         return {
             "robot0_eef_pos": d.site_xpos[self.site_id].copy(),
-            "robot0_eef_quat": quat_wxyz_to_xyzw(quat),
+            "robot0_eef_quat": quat_wxyz_to_xyzw(self.observed_quat("robot0_eef", quat, self.eef_quat_ref)),
             "robot0_gripper_qpos": np.array([d.qpos[self.finger_qpos[0]], -d.qpos[self.finger_qpos[1]]]),
             "robot0_joint_pos": q.copy(),
             "robot0_joint_pos_cos": np.cos(q),

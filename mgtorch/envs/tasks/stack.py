@@ -17,6 +17,7 @@ from mgtorch.envs.task import SubtaskSpec, Task
 TABLE_Z = 0.8
 HALF_A, HALF_B = 0.02, 0.025
 RANGES = {"D0": 0.08, "D1": 0.20}
+IDENTITY_WXYZ = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def place_free_body(env, body: str, xy: np.ndarray, z: float, yaw: float) -> None:
@@ -29,9 +30,10 @@ def place_free_body(env, body: str, xy: np.ndarray, z: float, yaw: float) -> Non
 
 
 def pose_obs(env, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Position [3] and (x, y, z, w) quaternion [4] of a body."""
+    """Position [3] and (x, y, z, w) quaternion [4] of a body; its sign starts on identity's side (``w >= 0``)
+    and then stays continuous over the episode (`ManipulationEnv.observed_quat`)."""
     b = env.body_ids[name]
-    w, x, y, z = env.data.xquat[b]
+    w, x, y, z = env.observed_quat(name, env.data.xquat[b], IDENTITY_WXYZ)
     return env.data.xpos[b].copy(), np.array([x, y, z, w])
 
 
