@@ -29,6 +29,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from mgtorch.training.dataset import SequenceDataset
+from models.diffusion import COMPACT
 from models.optim import make_optimizer
 from models.registry import make_config, make_policy
 
@@ -39,8 +40,7 @@ SETTINGS = {  # name -> (policy, overrides, batch size[, precision])
     "bc_rnn (bf16)": ("bc_rnn", {}, 100, "bf16"),
     "diffusion (published U-Net)": ("diffusion", {}, 256),
     "diffusion (published, bf16)": ("diffusion", {}, 256, "bf16"),
-    "diffusion (compact)": ("diffusion", {"down_dims": (64, 128), "diffusion_step_embed_dim": 64,
-                                          "num_inference_steps": 4}, 256),
+    "diffusion (compact)": ("diffusion", COMPACT, 256),
     "diffusion (3 levels, 8 DDIM)": ("diffusion", {"down_dims": (64, 128, 256), "diffusion_step_embed_dim": 64,
                                                    "num_inference_steps": 8}, 256),
 }

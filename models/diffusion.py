@@ -30,6 +30,9 @@ COMPACT: dict[str, Any] = {
     "down_dims": (64, 128),  # two levels: a third (256 channels) tripled the per-call cost on CPU
     "diffusion_step_embed_dim": 64,
     "num_inference_steps": 4,
+    # x0 ("sample") prediction: fitting 2 Stack demos, 3000 steps of it reach a denoised chunk MSE of 0.008 where
+    # 8000 steps of epsilon prediction reach 0.042 (normalised units, same network, data and DDIM sampler)
+    "prediction_type": "sample",
 }
 
 

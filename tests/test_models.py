@@ -284,3 +284,30 @@ def test_lr_schedule_warms_up_then_decays() -> None:
     assert factor(0) == pytest.approx(0.1) and factor(9) == pytest.approx(1.0)
     assert factor(60) == pytest.approx(0.5) and factor(110) == pytest.approx(0.0)
     assert lr_lambda(BCConfig(), 100)(50) == 1.0
+
+
+@pytest.mark.parametrize("prediction_type", ["sample", "epsilon"])
+def test_diffusion_denoises_to_the_demonstrated_actions(prediction_type: str) -> None:
+    """After a short fit, the whole inference path (DDIM from noise, clipping, unnormalising, the chunk's start
+    at the current step) returns the demonstrated action: the first action ``act`` returns at an episode's
+    start, and every chunk start after it, matches ``actions[t]`` far better than the data's spread."""
+    torch.manual_seed(0)
+    obs, actions = _episodes()
+    fast = {**FAST["diffusion"], "prediction_type": prediction_type, "use_ema": False}
+    policy = make_policy("diffusion", fast, OBS_DIM, ACTION_DIM)
+    cfg = policy.cfg
+    policy.fit_normalizers(obs, actions)
+    optimizer = make_optimizer(policy)
+    g = torch.Generator().manual_seed(1)
+    policy.train()
+    for _ in range(300):
+        loss = policy.compute_loss(_batch(obs, actions, cfg.seq_len, 64, g))["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    out = _rollout(policy, obs, 3 * cfg.n_action_steps)  # [steps, E, A]
+    starts = torch.arange(0, out.shape[0], cfg.n_action_steps)  # where a chunk is predicted from obs[t-1], obs[t]
+    error = (out[starts] - actions[:, starts].transpose(0, 1)).square().mean()
+    spread = actions.var(dim=(0, 1)).mean()
+    bound = {"sample": 0.05, "epsilon": 0.5}[prediction_type]  # x0 prediction fits far faster (models/diffusion)
+    assert error < bound * spread, (prediction_type, error.item(), spread.item())

@@ -4,3 +4,4 @@ overrides:
   down_dims: [64, 128]
   diffusion_step_embed_dim: 64
   num_inference_steps: 4
+  prediction_type: sample  # fits far faster than epsilon on CPU budgets (models/diffusion.py COMPACT)
