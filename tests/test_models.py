@@ -311,3 +311,18 @@ def test_diffusion_denoises_to_the_demonstrated_actions(prediction_type: str) ->
     spread = actions.var(dim=(0, 1)).mean()
     bound = {"sample": 0.05, "epsilon": 0.5}[prediction_type]  # x0 prediction fits far faster (models/diffusion)
     assert error < bound * spread, (prediction_type, error.item(), spread.item())
+
+
+def test_diffusion_conf_preset_is_the_compact_preset() -> None:
+    """`policy=diffusion` (conf/policy/diffusion.yaml) selects exactly models.diffusion.COMPACT."""
+    from pathlib import Path
+
+    from omegaconf import OmegaConf
+
+    from models.diffusion import COMPACT
+
+    conf = OmegaConf.to_container(OmegaConf.load(Path(__file__).parents[1] / "conf" / "policy" / "diffusion.yaml"))
+    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in conf["overrides"].items()}
+    assert overrides == COMPACT
+    compact = dataclasses.asdict(DiffusionConfig.compact())
+    assert dataclasses.asdict(make_config("diffusion", conf["overrides"])) == compact
