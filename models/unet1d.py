@@ -12,7 +12,11 @@ import math
 from collections.abc import Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import nn
+
+# Input channels from which a "same" convolution trains as one im2col matrix product (see GemmConv1d).
+GEMM_MIN_CHANNELS = 512
 
 
 class SinusoidalEmbedding(nn.Module):
@@ -29,10 +33,36 @@ class SinusoidalEmbedding(nn.Module):
         return torch.cat([angles.sin(), angles.cos()], dim=-1)
 
 
+class GemmConv1d(nn.Conv1d):
+    """A stride-1, odd-kernel, "same" ``nn.Conv1d`` (same parameters and state_dict) that, when training a wide
+    layer, runs as one matrix product over im2col columns: ``[B*T, C*k] @ [C*k, O]``.
+
+    On CPU, oneDNN's convolution (forward + backward) is slow on the published U-Net's wide levels: at batch 256,
+    a 1024 -> 1024 kernel-5 layer at T = 4 took 1.9x as long as this product in fp32 and 5x under bf16 autocast,
+    whose bf16 convolution gained nothing over fp32 there (``bench/conv1d.py`` prints the table per layer).
+    Layers under :data:`GEMM_MIN_CHANNELS` inputs, and inference, keep the native convolution, which is as fast or
+    faster there. The result equals ``nn.Conv1d``'s up to float rounding (tests/test_models.py).
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.ndim != 3 or self.in_channels < GEMM_MIN_CHANNELS or not torch.is_grad_enabled():
+            return super().forward(x)
+        return self.gemm_forward(x)
+
+    def gemm_forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The im2col product at any length: ``x [B, C, T]`` -> ``[B, O, T]``."""
+        batch, channels, length = x.shape
+        k, pad = self.kernel_size[0], self.padding[0]
+        cols = F.pad(x, (pad, pad)).unfold(2, k, 1).permute(0, 2, 1, 3).reshape(batch * length, channels * k)
+        weight = self.weight.reshape(self.out_channels, channels * k)
+        out = cols @ weight.t() if self.bias is None else torch.addmm(self.bias, cols, weight.t())
+        return out.reshape(batch, length, self.out_channels).transpose(1, 2)
+
+
 def conv_block(in_ch: int, out_ch: int, kernel_size: int, n_groups: int) -> nn.Sequential:
     """``Conv1d (same length) -> GroupNorm -> Mish`` over ``[B, C, T]``."""
     return nn.Sequential(
-        nn.Conv1d(in_ch, out_ch, kernel_size, padding=kernel_size // 2),
+        GemmConv1d(in_ch, out_ch, kernel_size, padding=kernel_size // 2),
         nn.GroupNorm(n_groups, out_ch),
         nn.Mish(),
     )
