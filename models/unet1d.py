@@ -38,7 +38,7 @@ class GemmConv1d(nn.Conv1d):
     layer, runs as one matrix product over im2col columns: ``[B*T, C*k] @ [C*k, O]``.
 
     On CPU, oneDNN's convolution (forward + backward) is slow on the published U-Net's wide levels: at batch 256,
-    a 1024 -> 1024 kernel-5 layer at T = 4 took 1.9x as long as this product in fp32 and 5x under bf16 autocast,
+    a 1024 -> 1024 kernel-5 layer at T = 4 took 1.6x as long as this product in fp32 and 6.3x under bf16 autocast,
     whose bf16 convolution gained nothing over fp32 there (``bench/conv1d.py`` prints the table per layer).
     Layers under :data:`GEMM_MIN_CHANNELS` inputs, and inference, keep the native convolution, which is as fast or
     faster there. The result equals ``nn.Conv1d``'s up to float rounding (tests/test_models.py).
