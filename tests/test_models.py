@@ -76,6 +76,23 @@ def _batch(obs: torch.Tensor, actions: torch.Tensor, seq_len: int, size: int, g:
     return {"obs": obs[episode[:, None], steps], "actions": actions[episode[:, None], steps]}
 
 
+def _fit(policy, obs: torch.Tensor, actions: torch.Tensor, steps: int) -> list[float]:
+    """Fit the normalisers, then ``steps`` optimiser steps on batches of 64 windows; returns the losses."""
+    policy.fit_normalizers(obs, actions)
+    optimizer = make_optimizer(policy)
+    g = torch.Generator().manual_seed(1)
+    losses = []
+    policy.train()
+    for _ in range(steps):
+        loss = policy.compute_loss(_batch(obs, actions, policy.cfg.seq_len, 64, g))["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        policy.after_optimizer_step()
+        losses.append(loss.item())
+    return losses
+
+
 def _rollout(policy, obs: torch.Tensor, steps: int) -> torch.Tensor:
     """Closed-loop-style calls over ``obs [B, L, obs]``; returns ``[steps, B, A]``."""
     policy.eval()
@@ -90,18 +107,7 @@ def test_every_policy_trains_acts_and_round_trips(name: str, overrides: dict, tm
     obs, actions = _episodes()
     policy = make_policy(name, overrides, OBS_DIM, ACTION_DIM)
     cfg = policy.cfg
-    policy.fit_normalizers(obs, actions)
-    optimizer = make_optimizer(policy)
-    g = torch.Generator().manual_seed(1)
-    losses = []
-    policy.train()
-    for _ in range(40):
-        loss = policy.compute_loss(_batch(obs, actions, cfg.seq_len, 64, g))["loss"]
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        policy.after_optimizer_step()
-        losses.append(loss.item())
+    losses = _fit(policy, obs, actions, 40)
     assert all(math.isfinite(v) for v in losses)
     assert sum(losses[-5:]) / 5 < sum(losses[:5]) / 5, losses
 
@@ -296,15 +302,7 @@ def test_diffusion_denoises_to_the_demonstrated_actions(prediction_type: str) ->
     fast = {**FAST["diffusion"], "prediction_type": prediction_type, "use_ema": False}
     policy = make_policy("diffusion", fast, OBS_DIM, ACTION_DIM)
     cfg = policy.cfg
-    policy.fit_normalizers(obs, actions)
-    optimizer = make_optimizer(policy)
-    g = torch.Generator().manual_seed(1)
-    policy.train()
-    for _ in range(300):
-        loss = policy.compute_loss(_batch(obs, actions, cfg.seq_len, 64, g))["loss"]
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
+    _fit(policy, obs, actions, 300)
     out = _rollout(policy, obs, 3 * cfg.n_action_steps)  # [steps, E, A]
     starts = torch.arange(0, out.shape[0], cfg.n_action_steps)  # where a chunk is predicted from obs[t-1], obs[t]
     error = (out[starts] - actions[:, starts].transpose(0, 1)).square().mean()
