@@ -1,5 +1,5 @@
-"""What the generation and training reports share: finding the per-run JSON files, writing the markdown and
-CSV tables, a grouped bar plot, and the command line (`python -m mgtorch.<x>.report ROOTS --out DIR`)."""
+"""What the generation and training reports share: finding the per-run JSON files, formatting and writing the
+markdown and CSV tables, a grouped bar plot, and the command line (`python -m mgtorch.<x>.report ROOTS --out DIR`)."""
 
 from __future__ import annotations
 
@@ -21,6 +21,13 @@ def find_json(roots: list[Path], name: str, hint: str) -> list[tuple[Path, dict]
     if not found:
         raise DatasetError(f"no {name} under {[str(r) for r in roots]}; {hint}")
     return found
+
+
+def markdown_table(columns: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
+    """A markdown table: the header row, the separator, one line per row of cells (no trailing newline)."""
+    lines = ["| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
 
 
 def write_tables(out: Path, stem: str, text: str, rows: list[dict], columns: Sequence[str]) -> tuple[Path, Path]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mgtorch.reporting import find_json, grouped_bars, report_main, write_tables
+from mgtorch.reporting import find_json, grouped_bars, markdown_table, report_main, write_tables
 
 COLUMNS = ("task", "variant", "adapt", "perturb", "num_attempts", "num_success", "success_rate",
            "num_problematic", "subtask_failures", "demos_per_min")
@@ -27,13 +27,12 @@ def collect(roots: list[Path]) -> list[dict]:
 
 
 def markdown(rows: list[dict]) -> str:
-    head = "| task | variant | perturb | adapt | attempts | successes | rate (%) | failures by subtask | demos/min |"
-    lines = [head, "|" + " --- |" * 9]
-    for r in rows:
-        lines.append(f"| {r['task']} | {r['variant']} | {r['perturb']} | {r['adapt']} | {r['num_attempts']} | "
-                     f"{r['num_success']} | {100 * float(r['success_rate']):.1f} | {r['subtask_failures'] or '-'} | "
-                     f"{float(r['demos_per_min']):.0f} |")
-    return "\n".join(lines) + "\n"
+    columns = ("task", "variant", "perturb", "adapt", "attempts", "successes", "rate (%)", "failures by subtask",
+               "demos/min")
+    cells = [(r["task"], r["variant"], r["perturb"], r["adapt"], r["num_attempts"], r["num_success"],
+              f"{100 * float(r['success_rate']):.1f}", r["subtask_failures"] or "-",
+              f"{float(r['demos_per_min']):.0f}") for r in rows]
+    return markdown_table(columns, cells) + "\n"
 
 
 def bar_plot(rows: list[dict], path: Path) -> None:

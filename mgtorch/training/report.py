@@ -13,7 +13,7 @@ from __future__ import annotations
 import statistics
 from pathlib import Path
 
-from mgtorch.reporting import find_json, grouped_bars, report_main, write_tables
+from mgtorch.reporting import find_json, grouped_bars, markdown_table, report_main, write_tables
 
 KEYS = ("task", "variant", "policy", "adapt")
 COLUMNS = (*KEYS, "n_seeds", "seeds", "steps", "eval_episodes", "success_mean", "success_std",
@@ -63,15 +63,12 @@ def _pct(mean: float | str, std: float | str) -> str:
 
 
 def markdown(rows: list[dict]) -> str:
-    head = ("| task | variant | adapt | policy | seeds | steps | episodes | final success (%) | best success (%) "
-            "| wall time (s) |")
-    lines = [head, "|" + " --- |" * 10]
-    for r in rows:
-        wall = f"{float(r['wall_time_s_mean']):.1f}" if r["wall_time_s_mean"] != "" else "-"
-        lines.append(f"| {r['task']} | {r['variant']} | {r['adapt'] or '-'} | {r['policy']} | {r['n_seeds']} | "
-                     f"{r['steps']} | {r['eval_episodes']} | {_pct(r['success_mean'], r['success_std'])} | "
-                     f"{_pct(r['best_success_mean'], r['best_success_std'])} | {wall} |")
-    return "\n".join(lines) + "\n\nmean ± sample standard deviation over seeds\n"
+    columns = ("task", "variant", "adapt", "policy", "seeds", "steps", "episodes", "final success (%)",
+               "best success (%)", "wall time (s)")
+    cells = [(r["task"], r["variant"], r["adapt"] or "-", r["policy"], r["n_seeds"], r["steps"], r["eval_episodes"],
+              _pct(r["success_mean"], r["success_std"]), _pct(r["best_success_mean"], r["best_success_std"]),
+              f"{float(r['wall_time_s_mean']):.1f}" if r["wall_time_s_mean"] != "" else "-") for r in rows]
+    return markdown_table(columns, cells) + "\n\nmean ± sample standard deviation over seeds\n"
 
 
 def bar_plot(rows: list[dict], path: Path) -> None:
