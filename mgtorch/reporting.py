@@ -52,7 +52,8 @@ def grouped_bars(path: Path, groups: list[tuple], series: list[str],
     import matplotlib.pyplot as plt
 
     width = 0.8 / max(len(series), 1)
-    fig, ax = plt.subplots(figsize=(max(6, 1.6 * len(groups)), 4))
+    legend_width = 0.3 + 0.075 * max((len(s) for s in series), default=0)  # inches, for the legend at the right
+    fig, ax = plt.subplots(figsize=(max(6, 1.6 * len(groups)) + legend_width, 4))
     for j, s in enumerate(series):
         xs, ys, errs = [], [], []
         for i, g in enumerate(groups):

@@ -43,20 +43,24 @@ def test_sweep_report(generated_file: Path, tmp_path: Path) -> None:
         assert (s["task"], s["variant"], s["policy"], s["adapt"]) == ("stack", "D0", "bc", "transform")
         assert s["steps"] == 4 and s["eval_episodes"] == 2 and 0.0 <= s["best_success_rate"] <= 1.0
         assert s["wall_time_s"] > 0
-    # A second group written by hand, with rates far from 0 so that the std is not trivially 0.
-    for seed, rate in ((0, 0.5), (1, 0.8)):
-        fake = tmp_path / "fake" / f"s{seed}"
+        assert (s["batch_size"], s["precision"], s["policy_config"]["hidden_dims"]) == (32, "fp32", [32])
+    # Two more groups written by hand, with rates far from 0 so that the std is not trivially 0: the same policy
+    # at two network sizes (and budgets), which must not be averaged together.
+    for seed, rate, dims, steps in ((0, 0.5, [64, 128], 4), (1, 0.8, [64, 128], 4), (0, 0.2, [256, 512], 8)):
+        fake = tmp_path / "fake" / f"s{seed}_{dims[0]}"
         fake.mkdir(parents=True)
-        (fake / "summary.json").write_text(json.dumps({**summaries[0], "policy": "diffusion", "seed": seed,
-                                                       "success_rate": rate, "best_success_rate": rate + 0.1}))
+        (fake / "summary.json").write_text(json.dumps({
+            **summaries[0], "policy": "diffusion", "seed": seed, "steps": steps, "success_rate": rate,
+            "best_success_rate": rate + 0.1, "policy_config": {"down_dims": dims, "prediction_type": "sample"}}))
 
     report = tmp_path / "report"
     run = subprocess.run([sys.executable, "-m", "mgtorch.training.report", str(runs), str(tmp_path / "fake"),
                           "--out", str(report)], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
-    rows = {r["policy"]: r for r in csv.DictReader((report / "success_rates.csv").open())}
-    assert sorted(rows) == ["bc", "diffusion"]
-    bc = rows["bc"]
+    rows = {(r["policy"], r["setting"]): r for r in csv.DictReader((report / "success_rates.csv").open())}
+    assert sorted(rows) == [("bc", ""), ("diffusion", "down_dims=256,512"), ("diffusion", "down_dims=64,128")]
+    bc = rows["bc", ""]
+    assert (bc["batch_size"], bc["precision"], bc["data"]) == ("32", "fp32", generated_file.parent.name)
     assert (bc["task"], bc["variant"], bc["adapt"], bc["n_seeds"], bc["seeds"]) == ("stack", "D0", "transform", "3",
                                                                                      "0;1;2")
     for col, key in (("success", "success_rate"), ("best_success", "best_success_rate")):
@@ -64,14 +68,17 @@ def test_sweep_report(generated_file: Path, tmp_path: Path) -> None:
         assert float(bc[f"{col}_mean"]) == pytest.approx(np.mean(values))
         assert float(bc[f"{col}_std"]) == pytest.approx(np.std(values, ddof=1))
     assert float(bc["wall_time_s_mean"]) == pytest.approx(np.mean([s["wall_time_s"] for s in summaries]))
-    diffusion = rows["diffusion"]
+    diffusion = rows["diffusion", "down_dims=64,128"]
     assert float(diffusion["success_mean"]) == pytest.approx(0.65)
     assert float(diffusion["success_std"]) == pytest.approx(np.std([0.5, 0.8], ddof=1))  # 0.2121, not 0.15
     assert float(diffusion["best_success_mean"]) == pytest.approx(0.75)
+    wide = rows["diffusion", "down_dims=256,512"]
+    assert (wide["n_seeds"], wide["steps"], float(wide["success_mean"]), wide["success_std"]) == ("1", "8", 0.2, "")
 
     md = (report / "success_rates.md").read_text()
-    assert "| stack | D0 | transform | diffusion | 2 | 4 | 2 | 65.0 ± 21.2 | 75.0 ± 21.2 |" in md
-    assert "| stack | D0 | transform | bc | 3 | 4 | 2 |" in md
+    assert "| diffusion | down_dims=64,128 | 2 | 4 | 32 | 2 | 65.0 ± 21.2 | 75.0 ± 21.2 |" in md
+    assert "| stack | D0 | transform | diffusion | down_dims=256,512 | 1 | 8 | 32 | 2 | 20.0 | 30.0 |" in md
+    assert "| stack | D0 | transform | bc | - | 3 | 4 | 32 | 2 |" in md
     assert md in run.stdout
     import matplotlib.image
 

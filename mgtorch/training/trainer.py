@@ -264,7 +264,8 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
         raise
     best = progress.best_rate if progress.best_rate >= 0 else None
     summary = {"task": cfg.task.name, "variant": cfg.task.variant, "policy": cfg.policy.name, "adapt": adapt,
-               "seed": cfg.seed, "steps": progress.step, "loss": progress.loss,
+               "seed": cfg.seed, "steps": progress.step, "batch_size": cfg.batch_size, "precision": cfg.precision,
+               "policy_config": dataclasses.asdict(pcfg), "loss": progress.loss,
                "loss_finite": math.isfinite(progress.loss), "success_rate": progress.last_rate,
                "best_success_rate": best, "eval_episodes": cfg.eval_episodes, "eval_horizon": cfg.eval_horizon,
                "wall_time_s": round(progress.elapsed_s, 2), "data": str(cfg.data_path()), "out": str(out),
