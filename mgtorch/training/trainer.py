@@ -100,51 +100,78 @@ class TrainConfig:
         return Path(self.out or f"data/runs/{self.task.name}_{self.task.variant}_{self.policy.name}_seed{self.seed}")
 
 
-@torch.no_grad()
+EVAL_BATCH = 50  # rollouts stepped in lockstep, the policy called once per control step for all of them
+
+
 def evaluate(policy: PolicyBase, task: str, variant: str, episodes: int, horizon: int = 0, seed: int = 0,
              obs_keys: tuple[str, ...] = DEFAULT_OBS_KEYS, perturb: str = "none", videos: int = 0,
-             video_dir: Path | None = None, video_tag: str = "") -> float:
-    """Success rate of ``policy`` over ``episodes`` rollouts (episode i reset with seed ``seed + i``).
+             video_dir: Path | None = None, video_tag: str = "", batch: int = EVAL_BATCH) -> float:
+    """Success rate of ``policy`` over ``episodes`` rollouts; see :func:`rollout_successes`."""
+    if episodes < 1:
+        return 0.0
+    flags = rollout_successes(policy, task, variant, episodes, horizon, seed, obs_keys, perturb, videos, video_dir,
+                              video_tag, batch)
+    return sum(flags) / episodes
+
+
+@torch.no_grad()
+def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int, horizon: int = 0, seed: int = 0,
+                      obs_keys: tuple[str, ...] = DEFAULT_OBS_KEYS, perturb: str = "none", videos: int = 0,
+                      video_dir: Path | None = None, video_tag: str = "", batch: int = EVAL_BATCH) -> list[bool]:
+    """Whether each of ``episodes`` closed-loop rollouts succeeded (episode i reset with seed ``seed + i``).
+
+    Up to ``batch`` episodes run in lockstep, each in its own environment: one ``policy.act`` call on the stacked
+    observations per control step, so a network's per-call cost is shared (a diffusion chunk for 50 rollouts
+    costs little more than for one). An episode ends at success or at the horizon; the environments of ended
+    episodes stop stepping, and their last observation keeps its place in the batch until the batch is done.
+    Episode i is the same rollout whichever batch it runs in, up to the policy's sampling noise (drawn from one
+    generator seeded with ``seed``) and float rounding.
 
     videos: the first N episodes are also rendered offscreen to ``video_dir/<tag>ep<i>_<success|fail>.mp4``;
     where no offscreen GL exists this says why once and rolls out without them.
     """
-    if episodes < 1:
-        return 0.0
-    env = ManipulationEnv(task=task, variant=variant, perturb=perturb)
-    horizon = horizon or env.task.horizon
+    if batch < 1:
+        raise ConfigError(f"the evaluation batch must be >= 1, got {batch}")
     if videos:
         ok, why = offscreen_available()
         if not ok:
             print(f"[mgtorch] videos skipped: no offscreen rendering here ({why})")
             videos = 0
+    envs = [ManipulationEnv(task=task, variant=variant, perturb=perturb) for _ in range(min(batch, episodes))]
+    horizon = horizon or envs[0].task.horizon
     was_training = policy.training
     policy.eval()
     generator = torch.Generator().manual_seed(seed)
-    successes = 0
-    for i in range(episodes):
-        obs = env.reset(seed=seed + i)
+    flags: list[bool] = []
+    for first in range(0, episodes, batch):
+        ids = list(range(first, min(first + batch, episodes)))
+        obs = [env.reset(seed=seed + i) for env, i in zip(envs, ids, strict=False)]
         policy.reset()
-        video = VideoWriter(video_dir / f"{video_tag}ep{i}.mp4", env) if i < videos and video_dir else None
-        success = False
+        writers = {j: VideoWriter(video_dir / f"{video_tag}ep{i}.mp4", envs[j])
+                   for j, i in enumerate(ids) if i < videos and video_dir}
+        success = [False] * len(ids)
+        running = [True] * len(ids)
         for _ in range(horizon):
-            if video is not None:
-                video.capture(env)
-            x = torch.from_numpy(obs_vector(obs, obs_keys))[None]
-            action = policy.act(x, generator=generator)[0].cpu().numpy().astype(np.float64)
-            obs, _, done, info = env.step(np.clip(action, -1.0, 1.0))
-            if info.get("success"):
-                success = True
+            x = torch.from_numpy(np.stack([obs_vector(o, obs_keys) for o in obs]))
+            actions = policy.act(x, generator=generator).cpu().numpy().astype(np.float64)
+            for j in range(len(ids)):
+                if not running[j]:
+                    continue
+                if j in writers:
+                    writers[j].capture(envs[j])
+                obs[j], _, done, info = envs[j].step(np.clip(actions[j], -1.0, 1.0))
+                if info.get("success"):
+                    success[j] = True
+                running[j] = not (success[j] or done)
+            if not any(running):
                 break
-            if done:
-                break
-        successes += success
-        if video is not None:
-            video.capture(env)
-            path = video.close()
-            os.replace(path, path.with_name(f"{path.stem}_{'success' if success else 'fail'}.mp4"))
+        for j, writer in writers.items():
+            writer.capture(envs[j])
+            path = writer.close()
+            os.replace(path, path.with_name(f"{path.stem}_{'success' if success[j] else 'fail'}.mp4"))
+        flags.extend(success)
     policy.train(was_training)
-    return successes / episodes
+    return flags
 
 
 def _write_json(path: Path, obj: object) -> None:
