@@ -31,9 +31,9 @@ def timed(fn, repeats: int) -> float:
     fn()
     times = []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = time.thread_time()
         fn()
-        times.append(time.perf_counter() - t)
+        times.append(time.thread_time() - t)
     return 1000 * statistics.median(times)
 
 
@@ -56,6 +56,7 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--shapes", type=int, default=0, help="only the first N shapes (0: all)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -64,7 +65,7 @@ def main() -> None:
     print("| C_in -> C_out, T | train fp32 native / gemm | ratio | train bf16 native / gemm | ratio "
           "| infer B=1 native / gemm | ratio |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
-    for c_in, c_out, length in SHAPES:
+    for c_in, c_out, length in SHAPES[: args.shapes or None]:
         native = nn.Conv1d(c_in, c_out, 5, padding=2)
         gemm = GemmConv1d(c_in, c_out, 5, padding=2)
         gemm.load_state_dict(native.state_dict())

@@ -12,6 +12,8 @@ as `train.py precision=bf16` does (autocast to bfloat16; inference stays fp32); 
 --peers also runs, in the same run with the same shapes and thread count, robomimic 0.3.0's BC-RNN-GMM
 (bench/peers/robomimic_bc_rnn.py in bench/.venv-robomimic) and lerobot 0.4.4's DiffusionPolicy at the published
 size (bench/peers/lerobot_diffusion.py in bench/.venv-lerobot); `bash bench/setup_peers.sh` makes both venvs.
+robomimic runs twice: train_on_batch on random batches (the kernel-for-kernel comparison), and its whole
+run_epoch loop on --data with its own SequenceDataset and DataLoader (loading included, as on our side).
 It prints the ratios. The host is a shared 2-core VM: run it with nothing else going.
 """
 
@@ -98,14 +100,17 @@ def train_speed(name: str, overrides: dict, batch_size: int, data: Path, seconds
             "obs_dim": ds.obs_dim, "action_dim": ds.action_dim}
 
 
-def robomimic_peer(obs_dim: int, action_dim: int, seconds: float, threads: int) -> dict | None:
+def robomimic_peer(obs_dim: int, action_dim: int, seconds: float, threads: int, data: Path | None = None
+                   ) -> dict | None:
+    """robomimic's train_on_batch on random batches; with ``data``, its whole run_epoch loop on that file."""
     py = REPO / "bench" / ".venv-robomimic" / "bin" / "python"
     if not py.exists():
         print("robomimic peer: bench/.venv-robomimic missing (bash bench/setup_peers.sh robomimic); skipped")
         return None
-    proc = subprocess.run([str(py), str(REPO / "bench" / "peers" / "robomimic_bc_rnn.py"), "--obs-dim",
-                           str(obs_dim), "--action-dim", str(action_dim), "--seconds", str(seconds), "--threads",
-                           str(threads)], capture_output=True, text=True, cwd=REPO)
+    inputs = ["--data", str(data)] if data else ["--obs-dim", str(obs_dim), "--action-dim", str(action_dim)]
+    proc = subprocess.run([str(py), str(REPO / "bench" / "peers" / "robomimic_bc_rnn.py"), *inputs,
+                           "--seconds", str(seconds), "--threads", str(threads)], capture_output=True, text=True,
+                          cwd=REPO)
     if proc.returncode != 0:
         print(f"robomimic peer failed:\n{proc.stderr[-2000:]}")
         return None
@@ -159,6 +164,13 @@ def main() -> None:
             print(f"ratio bc_rnn mgtorch / robomimic iterations/s: fp32 {ratio:.2f}x" + (
                 f", bf16 {rows['bc_rnn (bf16)']['steps_per_s'] / peer['iters_per_s']:.2f}x" if "bc_rnn (bf16)" in rows
                 else "") + " (goal >= 1.5x)")
+        loop = robomimic_peer(0, 0, args.seconds, args.threads, data=data)
+        if loop is not None:  # robomimic's own loop on the same file, loading included (as ours is above)
+            split = ", ".join(f"{k[5:]} {v:.1f}" for k, v in loop["ms_per_iter"].items() if k != "Time_Epoch")
+            print(f"{'robomimic run_epoch on --data':<30} {'':>10} {loop['batch_size']:>5} {loop['iters_per_s']:>8.2f} "
+                  f"{loop['iters_per_s'] * loop['batch_size']:>10.0f}   (ms per iteration: {split})")
+            print(f"ratio bc_rnn mgtorch / robomimic run_epoch: fp32 "
+                  f"{rows['bc_rnn']['steps_per_s'] / loop['iters_per_s']:.2f}x")
     published = "diffusion (published U-Net)"
     if args.peers and published in rows:
         ours = rows[published]
