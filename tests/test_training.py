@@ -185,6 +185,31 @@ def kill_at(step: int) -> Callable[[int], None]:
     return on_step
 
 
+def test_validation_loss_is_the_held_out_loss(demo_file: Path, tmp_path: Path) -> None:
+    """The logged valid_loss is the loss of the saved weights on the held-out demo's windows (bc: no noise)."""
+    summary = train(tiny_cfg("bc", demo_file, tmp_path / "bc", steps=4, eval_every=2))
+    logged = {r["step"]: r["valid_loss"] for r in records(tmp_path / "bc") if "valid_loss" in r}
+    assert sorted(logged) == [2, 4] and summary["valid_loss"] == logged[4]
+    train_set, valid = (SequenceDataset(demo_file, seq_len=1, split=s) for s in ("train", "valid"))
+    assert valid.demo_names == ["demo_2"] and "demo_2" not in train_set.demo_names  # the last of 3 demos
+    policy, _ = load_policy(summary["last"])
+    batch = {"obs": torch.from_numpy(np.stack([valid.window(i)[0] for i in range(len(valid))])),
+             "actions": torch.from_numpy(np.stack([valid.window(i)[1] for i in range(len(valid))]))}
+    with torch.no_grad():
+        assert logged[4] == pytest.approx(float(policy.compute_loss(batch)["loss"]), rel=1e-5)
+    assert logged[2] != logged[4]
+
+
+def test_validation_leaves_the_training_noise_alone(demo_file: Path, tmp_path: Path) -> None:
+    """Diffusion's loss draws noise; validating every step must not shift the training stream."""
+    every = train(tiny_cfg("diffusion", demo_file, tmp_path / "every", steps=6, eval_every=1))
+    end = train(tiny_cfg("diffusion", demo_file, tmp_path / "end", steps=6, eval_every=0))
+    assert len([r for r in records(tmp_path / "every") if "valid_loss" in r]) == 6
+    a, b = load_policy(every["last"])[0].state_dict(), load_policy(end["last"])[0].state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert every["valid_loss"] == end["valid_loss"]  # the same held-out noise at every evaluation
+
+
 def test_epoch_batches_are_seeded_permutations() -> None:
     a = epoch_batches(10, 4, seed=0, epoch=0)
     assert len(a) == batches_per_epoch(10, 4) == 2 and all(len(b) == 4 for b in a)  # short last batch dropped

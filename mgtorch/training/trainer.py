@@ -19,7 +19,7 @@ from torch.utils.data import default_collate
 
 from mgtorch.datagen.config import TaskConfig
 from mgtorch.envs.base import ManipulationEnv
-from mgtorch.errors import ConfigError
+from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.render import VideoWriter, offscreen_available
 from mgtorch.training.dataset import DEFAULT_OBS_KEYS, SequenceDataset, obs_vector
 from mgtorch.training.metrics import WANDB_MODES, MetricLog, start_wandb
@@ -61,7 +61,7 @@ class TrainConfig:
     ckpt: str = ""  # mode=eval: checkpoint to roll out
     steps: int = 2000
     batch_size: int = 64
-    eval_every: int = 500  # 0: evaluate only at the end
+    eval_every: int = 500  # validation loss and rollouts every N steps; 0: only at the end
     eval_episodes: int = 10
     eval_horizon: int = 0  # 0: the task's horizon
     seed: int = 0
@@ -174,6 +174,38 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
     return flags
 
 
+VALID_BATCHES = 10  # validation loss over at most this many batches of held-out windows
+
+
+def validation_windows(dataset: SequenceDataset, batch_size: int) -> list[list[int]]:
+    """Batches of window indices for the validation loss: all windows, or ``VALID_BATCHES * batch_size`` of
+    them evenly spaced over the split; the same ones at every evaluation."""
+    n = min(len(dataset), VALID_BATCHES * batch_size)
+    picked = np.linspace(0, len(dataset) - 1, n).round().astype(int).tolist()
+    return [picked[i : i + batch_size] for i in range(0, n, batch_size)]
+
+
+@torch.no_grad()
+def validation_loss(policy: PolicyBase, dataset: SequenceDataset, batches: list[list[int]], seed: int,
+                    precision: str = "fp32") -> float:
+    """Mean training loss over held-out windows, the policy in eval mode. Losses that draw noise (diffusion's
+    timesteps and noise) draw it from the torch RNG reseeded with ``seed``, inside ``fork_rng`` so the training
+    stream is untouched (a resumed run stays bit-identical)."""
+    was_training = policy.training
+    policy.eval()
+    total, count = 0.0, 0
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        for indices in batches:
+            batch = default_collate([dataset[i] for i in indices])
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+                loss = policy.compute_loss(batch)["loss"].float()
+            total += float(loss) * len(indices)
+            count += len(indices)
+    policy.train(was_training)
+    return total / count
+
+
 def _write_json(path: Path, obj: object) -> None:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     tmp.write_text(json.dumps(obj, indent=2))
@@ -207,6 +239,12 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
     pcfg = make_config(cfg.policy.name, dict(cfg.policy.overrides))
     dataset = SequenceDataset(cfg.data_path(), seq_len=pcfg.seq_len, pad_before=pcfg.pad_before,
                               pad_after=pcfg.pad_after, split="train")
+    try:  # held-out demos (the file's mask/valid, else the last 10%); none when the file has a single demo
+        valid = SequenceDataset(cfg.data_path(), seq_len=pcfg.seq_len, pad_before=pcfg.pad_before,
+                                pad_after=pcfg.pad_after, split="valid")
+    except DatasetError:
+        valid = None
+    valid_batches = validation_windows(valid, cfg.batch_size) if valid is not None else []
     policy = make_policy(cfg.policy.name, pcfg, dataset.obs_dim, dataset.action_dim)
     policy.fit_normalizers(*dataset.all_steps())
     policy.train()
@@ -263,7 +301,11 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
                 progress.loss = float(loss.item())
                 record: dict[str, Any] = {"step": step, "loss": progress.loss, "lr": scheduler.get_last_lr()[0]}
                 final = step >= cfg.steps
-                if cfg.eval_episodes and ((cfg.eval_every and step % cfg.eval_every == 0) or final):
+                evaluation = (cfg.eval_every and step % cfg.eval_every == 0) or final
+                if evaluation and valid is not None:
+                    progress.valid_loss = validation_loss(policy, valid, valid_batches, cfg.seed + 1, cfg.precision)
+                    record["valid_loss"] = progress.valid_loss
+                if cfg.eval_episodes and evaluation:
                     progress.last_rate = evaluate(policy, cfg.task.name, cfg.task.variant, cfg.eval_episodes,
                                                   cfg.eval_horizon, seed=10_000 + cfg.seed, perturb=cfg.task.perturb,
                                                   videos=cfg.videos, video_dir=out / "videos",
@@ -273,7 +315,7 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
                         progress.best_rate = progress.last_rate
                         save_policy(out / "best.pt", cfg.policy.name, pcfg, policy,
                                     {"step": step, "success_rate": progress.last_rate})
-                if step % cfg.log_every == 0 or final or "success_rate" in record:
+                if step % cfg.log_every == 0 or final or "success_rate" in record or "valid_loss" in record:
                     record["time_s"] = round(elapsed_before + time.time() - start, 2)
                     log.log(record)
                 if not final and cfg.ckpt_every and step % cfg.ckpt_every == 0:
@@ -292,7 +334,7 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
     best = progress.best_rate if progress.best_rate >= 0 else None
     summary = {"task": cfg.task.name, "variant": cfg.task.variant, "policy": cfg.policy.name, "adapt": adapt,
                "seed": cfg.seed, "steps": progress.step, "batch_size": cfg.batch_size, "precision": cfg.precision,
-               "policy_config": dataclasses.asdict(pcfg), "loss": progress.loss,
+               "policy_config": dataclasses.asdict(pcfg), "loss": progress.loss, "valid_loss": progress.valid_loss,
                "loss_finite": math.isfinite(progress.loss), "success_rate": progress.last_rate,
                "best_success_rate": best, "eval_episodes": cfg.eval_episodes, "eval_horizon": cfg.eval_horizon,
                "wall_time_s": round(progress.elapsed_s, 2), "data": str(cfg.data_path()), "out": str(out),
