@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch.utils.data import default_collate
+from tqdm import tqdm
 
 from mgtorch.datagen.config import TaskConfig
 from mgtorch.envs.base import ManipulationEnv
@@ -74,6 +75,7 @@ class TrainConfig:
     # fp32 | bf16: bf16 runs the forward pass under torch.autocast (bfloat16 matmuls and convolutions, fp32
     # weights, optimiser and loss reductions); on CPUs with AMX / AVX512-BF16 it trains several times faster
     precision: str = "fp32"
+    progress: bool = True  # progress bars for training and rollouts (stderr)
 
     def __post_init__(self) -> None:
         if self.mode not in ("train", "eval"):
@@ -105,19 +107,21 @@ EVAL_BATCH = 50  # rollouts stepped in lockstep, the policy called once per cont
 
 def evaluate(policy: PolicyBase, task: str, variant: str, episodes: int, horizon: int = 0, seed: int = 0,
              obs_keys: tuple[str, ...] = DEFAULT_OBS_KEYS, perturb: str = "none", videos: int = 0,
-             video_dir: Path | None = None, video_tag: str = "", batch: int = EVAL_BATCH) -> float:
+             video_dir: Path | None = None, video_tag: str = "", batch: int = EVAL_BATCH,
+             progress: bool = False) -> float:
     """Success rate of ``policy`` over ``episodes`` rollouts; see :func:`rollout_successes`."""
     if episodes < 1:
         return 0.0
     flags = rollout_successes(policy, task, variant, episodes, horizon, seed, obs_keys, perturb, videos, video_dir,
-                              video_tag, batch)
+                              video_tag, batch, progress)
     return sum(flags) / episodes
 
 
 @torch.no_grad()
 def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int, horizon: int = 0, seed: int = 0,
                       obs_keys: tuple[str, ...] = DEFAULT_OBS_KEYS, perturb: str = "none", videos: int = 0,
-                      video_dir: Path | None = None, video_tag: str = "", batch: int = EVAL_BATCH) -> list[bool]:
+                      video_dir: Path | None = None, video_tag: str = "", batch: int = EVAL_BATCH,
+                      progress: bool = False) -> list[bool]:
     """Whether each of ``episodes`` closed-loop rollouts succeeded (episode i reset with seed ``seed + i``).
 
     Up to ``batch`` episodes run in lockstep, each in its own environment: one ``policy.act`` call on the stacked
@@ -128,7 +132,8 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
     generator seeded with ``seed``) and float rounding.
 
     videos: the first N episodes are also rendered offscreen to ``video_dir/<tag>ep<i>_<success|fail>.mp4``;
-    where no offscreen GL exists this says why once and rolls out without them.
+    where no offscreen GL exists this says why once and rolls out without them. progress: a bar of ended
+    episodes and successes so far.
     """
     if batch < 1:
         raise ConfigError(f"the evaluation batch must be >= 1, got {batch}")
@@ -143,6 +148,7 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
     policy.eval()
     generator = torch.Generator().manual_seed(seed)
     flags: list[bool] = []
+    bar = tqdm(total=episodes, desc=f"rollouts {task} {variant}", unit="ep", leave=False, disable=not progress)
     for first in range(0, episodes, batch):
         ids = list(range(first, min(first + batch, episodes)))
         obs = [env.reset(seed=seed + i) for env, i in zip(envs, ids, strict=False)]
@@ -163,13 +169,18 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
                 if info.get("success"):
                     success[j] = True
                 running[j] = not (success[j] or done)
+                if not running[j]:
+                    bar.update(1)
+                    bar.set_postfix(success=sum(flags) + sum(success))
             if not any(running):
                 break
+        bar.update(running.count(True))  # those that reached the horizon
         for j, writer in writers.items():
             writer.capture(envs[j])
             path = writer.close()
             os.replace(path, path.with_name(f"{path.stem}_{'success' if success[j] else 'fail'}.mp4"))
         flags.extend(success)
+    bar.close()
     policy.train(was_training)
     return flags
 
@@ -204,6 +215,16 @@ def validation_loss(policy: PolicyBase, dataset: SequenceDataset, batches: list[
             count += len(indices)
     policy.train(was_training)
     return total / count
+
+
+def _bar_fields(progress: Progress) -> dict[str, str]:
+    fields = {"loss": f"{progress.loss:.4g}"}
+    if progress.valid_loss is not None:
+        fields["valid"] = f"{progress.valid_loss:.4g}"
+    if progress.last_rate is not None:
+        fields["success"] = f"{progress.last_rate:.0%}"
+        fields["best"] = f"{progress.best_rate:.0%}"
+    return fields
 
 
 def _write_json(path: Path, obj: object) -> None:
@@ -281,6 +302,8 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
                     {"step": progress.step, "loss": progress.loss, "train_state": state})
 
     n_batches = batches_per_epoch(len(dataset), cfg.batch_size)
+    bar = tqdm(total=cfg.steps, initial=progress.step, desc=f"training {name} seed {cfg.seed}", unit="step",
+               disable=not cfg.progress, dynamic_ncols=True)
     try:
         while progress.step < cfg.steps:
             epoch, done = divmod(progress.step, n_batches)
@@ -309,7 +332,7 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
                     progress.last_rate = evaluate(policy, cfg.task.name, cfg.task.variant, cfg.eval_episodes,
                                                   cfg.eval_horizon, seed=10_000 + cfg.seed, perturb=cfg.task.perturb,
                                                   videos=cfg.videos, video_dir=out / "videos",
-                                                  video_tag=f"step{step}_")
+                                                  video_tag=f"step{step}_", progress=cfg.progress)
                     record["success_rate"] = progress.last_rate
                     if progress.last_rate > progress.best_rate:
                         progress.best_rate = progress.last_rate
@@ -318,6 +341,8 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
                 if step % cfg.log_every == 0 or final or "success_rate" in record or "valid_loss" in record:
                     record["time_s"] = round(elapsed_before + time.time() - start, 2)
                     log.log(record)
+                    bar.set_postfix(_bar_fields(progress), refresh=False)
+                bar.update(1)
                 if not final and cfg.ckpt_every and step % cfg.ckpt_every == 0:
                     save_last()
                 if on_step is not None:
@@ -329,8 +354,10 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
         if progress.best_rate < 0:  # no evaluation ran: best is last
             save_policy(out / "best.pt", cfg.policy.name, pcfg, policy, {"step": progress.step, "loss": progress.loss})
     except BaseException:
+        bar.close()
         log.close(failed=True)
         raise
+    bar.close()
     best = progress.best_rate if progress.best_rate >= 0 else None
     summary = {"task": cfg.task.name, "variant": cfg.task.variant, "policy": cfg.policy.name, "adapt": adapt,
                "seed": cfg.seed, "steps": progress.step, "batch_size": cfg.batch_size, "precision": cfg.precision,
@@ -349,7 +376,7 @@ def evaluate_checkpoint(cfg: TrainConfig) -> dict[str, Any]:
     video_dir = Path(cfg.out) / "videos" if cfg.out else Path(cfg.ckpt).parent / "videos"
     rate = evaluate(policy, cfg.task.name, cfg.task.variant, max(1, cfg.eval_episodes), cfg.eval_horizon,
                     seed=10_000 + cfg.seed, perturb=cfg.task.perturb, videos=cfg.videos, video_dir=video_dir,
-                    video_tag=f"{Path(cfg.ckpt).stem}_")
+                    video_tag=f"{Path(cfg.ckpt).stem}_", progress=cfg.progress)
     result = {"ckpt": cfg.ckpt, "policy": meta["name"], "episodes": max(1, cfg.eval_episodes), "success_rate": rate}
     if cfg.videos and video_dir.is_dir():
         result["videos"] = str(video_dir)
