@@ -1,5 +1,6 @@
 # python train.py [task=stack|square] [task.variant=D0|D1|D2] [policy=bc|bc_rnn|diffusion]
-#                 [++policy.overrides.<field>=...] [data.path=FILE] [steps=N] [batch_size=N] [eval_every=N]
+#                 [++policy.overrides.<field>=...] [data.adapt=transform|replay|dmp | data.path=FILE]
+#                 [steps=N] [batch_size=N] [eval_every=N]
 #                 [eval_episodes=N] [eval_horizon=N] [seed=N] [out=DIR] [resume=true] [ckpt_every=N]
 #                 [log_every=N] [wandb=disabled|offline|online] [precision=fp32|bf16] [videos=N] [progress=false]
 # python train.py -m seed=0,1,2 ...   then   python -m mgtorch.training.report data/runs

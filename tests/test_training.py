@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import struct
 import subprocess
@@ -17,7 +18,14 @@ from mgtorch.demos.record import record_source_demos
 from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.training.dataset import SequenceDataset
 from mgtorch.training.state import batches_per_epoch, epoch_batches
-from mgtorch.training.trainer import PolicySelect, TrainConfig, evaluate, rollout_successes, train
+from mgtorch.training.trainer import (
+    DataConfig,
+    PolicySelect,
+    TrainConfig,
+    evaluate,
+    rollout_successes,
+    train,
+)
 from models.checkpoint import load_policy
 from models.registry import POLICIES, make_policy
 
@@ -56,6 +64,17 @@ def test_missing_dataset_names_the_command(tmp_path: Path) -> None:
     cfg.data.path = str(tmp_path / "nope.hdf5")
     with pytest.raises(DatasetError, match="python generate.py task=<task>"):
         train(cfg)
+    # by convention: the dataset generate.py writes for the same task, variant, perturbation and adapt
+    cfg = TrainConfig(steps=1, out=str(tmp_path / "run"))
+    cfg.task.name, cfg.task.variant, cfg.task.perturb, cfg.data.adapt = "square", "D2", "dynamic", "dmp"
+    assert cfg.data_path() == Path("data/generated/square_D2_dmp_dynamic/demo.hdf5")
+    assert dataclasses.replace(cfg, out="").out_dir() == Path("data/runs/square_D2_dmp_dynamic_bc_rnn_seed0")
+    if not cfg.data_path().exists():
+        with pytest.raises(DatasetError, match=r"`python generate\.py task=square task\.variant=D2 adapt=dmp "
+                                               r"task\.perturb=dynamic`"):
+            train(cfg)
+    with pytest.raises(ConfigError, match="data.adapt must be one of .*dmp.*replay.*transform"):
+        TrainConfig(data=DataConfig(adapt="warp"))
 
 
 @pytest.mark.parametrize("name", sorted(POLICIES))

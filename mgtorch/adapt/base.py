@@ -68,9 +68,15 @@ ADAPTERS: Registry[Callable[..., Adapter]] = Registry("adaptation method")
 register_adapter = ADAPTERS.register
 
 
-def get_adapter(name: str, **kwargs: object) -> Adapter:
+def adapter_names() -> list[str]:
+    """Every registered adaptation method (importing the modules that register them)."""
     import mgtorch.adapt.dmp_adapter  # noqa: F401  (registers)
     import mgtorch.adapt.replay  # noqa: F401
     import mgtorch.adapt.transform  # noqa: F401
 
+    return sorted(ADAPTERS)
+
+
+def get_adapter(name: str, **kwargs: object) -> Adapter:
+    adapter_names()
     return ADAPTERS.lookup(name)(**kwargs)

@@ -18,6 +18,7 @@ import torch
 from torch.utils.data import default_collate
 from tqdm import tqdm
 
+from mgtorch.adapt.base import adapter_names
 from mgtorch.datagen.config import TaskConfig
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.errors import ConfigError, DatasetError
@@ -44,7 +45,8 @@ PRECISIONS = ("fp32", "bf16")
 
 @dataclass
 class DataConfig:
-    path: str = ""  # "" -> data/generated/<task>_<variant>_transform/demo.hdf5
+    path: str = ""  # "" -> the file `python generate.py` writes for the task and adapt (TrainConfig.data_path)
+    adapt: str = "transform"  # which generated dataset the default path names: transform | replay | dmp
 
 
 @dataclass
@@ -66,7 +68,7 @@ class TrainConfig:
     eval_episodes: int = 10
     eval_horizon: int = 0  # 0: the task's horizon
     seed: int = 0
-    out: str = ""  # "" -> data/runs/<task>_<variant>_<policy>_seed<seed>
+    out: str = ""  # "" -> data/runs/<task>_<variant>_<data.adapt>[_<perturb>]_<policy>_seed<seed>
     resume: bool = False  # continue from <out>/last.pt
     ckpt_every: int = 500  # rewrite last.pt (weights + training state) every N steps; 0: only at the end
     log_every: int = 50  # a metrics record every N steps (and at every evaluation and the last step)
@@ -94,12 +96,27 @@ class TrainConfig:
         if self.wandb not in WANDB_MODES:
             raise ConfigError(f"wandb must be one of {list(WANDB_MODES)}, got {self.wandb!r}")
         get_spec(self.policy.name)  # unknown policy fails at start-up
+        if self.data.adapt not in adapter_names():
+            raise ConfigError(f"data.adapt must be one of {adapter_names()} (which generated dataset to train on), "
+                              f"got {self.data.adapt!r}")
+
+    def _dataset_name(self) -> str:
+        """``<task>_<variant>_<adapt>[_<perturb>]``: generate.py's output folder name for the same settings."""
+        suffix = "" if self.task.perturb == "none" else f"_{self.task.perturb}"
+        return f"{self.task.name}_{self.task.variant}_{self.data.adapt}{suffix}"
 
     def data_path(self) -> Path:
-        return Path(self.data.path or f"data/generated/{self.task.name}_{self.task.variant}_transform/demo.hdf5")
+        return Path(self.data.path or f"data/generated/{self._dataset_name()}/demo.hdf5")
+
+    def generate_command(self) -> str:
+        """The generate.py command that writes :meth:`data_path`'s default file."""
+        args = [f"task={self.task.name}", f"task.variant={self.task.variant}", f"adapt={self.data.adapt}"]
+        if self.task.perturb != "none":
+            args.append(f"task.perturb={self.task.perturb}")
+        return "python generate.py " + " ".join(args)
 
     def out_dir(self) -> Path:
-        return Path(self.out or f"data/runs/{self.task.name}_{self.task.variant}_{self.policy.name}_seed{self.seed}")
+        return Path(self.out or f"data/runs/{self._dataset_name()}_{self.policy.name}_seed{self.seed}")
 
 
 EVAL_BATCH = 50  # rollouts stepped in lockstep, the policy called once per control step for all of them
@@ -254,6 +271,9 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
         raise ConfigError(f"{out} already holds a training run; pass resume=true to continue it or choose "
                           f"another out=")
     resuming = cfg.resume and last_path.is_file()
+    if not cfg.data.path and not cfg.data_path().is_file():
+        raise DatasetError(f"no dataset at {cfg.data_path()}; make it with `{cfg.generate_command()}` (or pass "
+                           f"data.path=<file.hdf5>)")
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     random.seed(cfg.seed)
