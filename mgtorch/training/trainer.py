@@ -304,7 +304,7 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
         print(f"[mgtorch] resuming {out} at step {progress.step}")
     out.mkdir(parents=True, exist_ok=True)
     adapt = str(dataset.attrs.get("adapt", ""))
-    name = f"{cfg.task.name}_{cfg.task.variant}_{cfg.policy.name}"
+    name = "_".join(p for p in (cfg.task.name, cfg.task.variant, adapt, cfg.policy.name) if p)  # wandb group
     wandb_config = {**dataclasses.asdict(cfg), "policy_config": dataclasses.asdict(pcfg), "adapt": adapt}
     wandb_run = None
     if progress.step < cfg.steps:  # a finished run resumed again has nothing to log
