@@ -1,0 +1,131 @@
+"""Closed-loop evaluation (rollouts in lockstep batches) and the validation loss on held-out windows."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import default_collate
+from tqdm import tqdm
+
+from mgtorch.envs.base import ManipulationEnv
+from mgtorch.errors import ConfigError
+from mgtorch.render import VideoWriter, offscreen_available
+from mgtorch.training.dataset import DEFAULT_OBS_KEYS, SequenceDataset, obs_vector
+from models.base import PolicyBase
+
+EVAL_BATCH = 50  # rollouts stepped in lockstep, the policy called once per control step for all of them
+
+
+def evaluate(policy: PolicyBase, task: str, variant: str, episodes: int, horizon: int = 0, seed: int = 0,
+             obs_keys: tuple[str, ...] = DEFAULT_OBS_KEYS, perturb: str = "none", videos: int = 0,
+             video_dir: Path | None = None, video_tag: str = "", batch: int = EVAL_BATCH,
+             progress: bool = False) -> float:
+    """Success rate of ``policy`` over ``episodes`` rollouts; see :func:`rollout_successes`."""
+    if episodes < 1:
+        return 0.0
+    flags = rollout_successes(policy, task, variant, episodes, horizon, seed, obs_keys, perturb, videos, video_dir,
+                              video_tag, batch, progress)
+    return sum(flags) / episodes
+
+
+@torch.no_grad()
+def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int, horizon: int = 0, seed: int = 0,
+                      obs_keys: tuple[str, ...] = DEFAULT_OBS_KEYS, perturb: str = "none", videos: int = 0,
+                      video_dir: Path | None = None, video_tag: str = "", batch: int = EVAL_BATCH,
+                      progress: bool = False) -> list[bool]:
+    """Whether each of ``episodes`` closed-loop rollouts succeeded (episode i reset with seed ``seed + i``).
+
+    Up to ``batch`` episodes run in lockstep, each in its own environment: one ``policy.act`` call on the stacked
+    observations per control step, so a network's per-call cost is shared (a diffusion chunk for 50 rollouts
+    costs little more than for one). An episode ends at success or at the horizon; the environments of ended
+    episodes stop stepping, and their last observation keeps its place in the batch until the batch is done.
+    Episode i is the same rollout whichever batch it runs in, up to the policy's sampling noise (drawn from one
+    generator seeded with ``seed``) and float rounding.
+
+    videos: the first N episodes are also rendered offscreen to ``video_dir/<tag>ep<i>_<success|fail>.mp4``;
+    where no offscreen GL exists this says why once and rolls out without them. progress: a bar of ended
+    episodes and successes so far.
+    """
+    if batch < 1:
+        raise ConfigError(f"the evaluation batch must be >= 1, got {batch}")
+    if videos:
+        ok, why = offscreen_available()
+        if not ok:
+            print(f"[mgtorch] videos skipped: no offscreen rendering here ({why})")
+            videos = 0
+    envs = [ManipulationEnv(task=task, variant=variant, perturb=perturb) for _ in range(min(batch, episodes))]
+    horizon = horizon or envs[0].task.horizon
+    was_training = policy.training
+    policy.eval()
+    generator = torch.Generator().manual_seed(seed)
+    flags: list[bool] = []
+    bar = tqdm(total=episodes, desc=f"rollouts {task} {variant}", unit="ep", leave=False, disable=not progress)
+    for first in range(0, episodes, batch):
+        ids = list(range(first, min(first + batch, episodes)))
+        obs = [env.reset(seed=seed + i) for env, i in zip(envs, ids, strict=False)]
+        policy.reset()
+        writers = {j: VideoWriter(video_dir / f"{video_tag}ep{i}.mp4", envs[j])
+                   for j, i in enumerate(ids) if i < videos and video_dir}
+        success = [False] * len(ids)
+        running = [True] * len(ids)
+        for _ in range(horizon):
+            x = torch.from_numpy(np.stack([obs_vector(o, obs_keys) for o in obs]))
+            actions = policy.act(x, generator=generator).cpu().numpy().astype(np.float64)
+            for j in range(len(ids)):
+                if not running[j]:
+                    continue
+                if j in writers:
+                    writers[j].capture(envs[j])
+                obs[j], _, done, info = envs[j].step(np.clip(actions[j], -1.0, 1.0))
+                if info.get("success"):
+                    success[j] = True
+                running[j] = not (success[j] or done)
+                if not running[j]:
+                    bar.update(1)
+                    bar.set_postfix(success=sum(flags) + sum(success))
+            if not any(running):
+                break
+        bar.update(running.count(True))  # those that reached the horizon
+        for j, writer in writers.items():
+            writer.capture(envs[j])
+            path = writer.close()
+            os.replace(path, path.with_name(f"{path.stem}_{'success' if success[j] else 'fail'}.mp4"))
+        flags.extend(success)
+    bar.close()
+    policy.train(was_training)
+    return flags
+
+
+VALID_BATCHES = 10  # validation loss over at most this many batches of held-out windows
+
+
+def validation_windows(dataset: SequenceDataset, batch_size: int) -> list[list[int]]:
+    """Batches of window indices for the validation loss: all windows, or ``VALID_BATCHES * batch_size`` of
+    them evenly spaced over the split; the same ones at every evaluation."""
+    n = min(len(dataset), VALID_BATCHES * batch_size)
+    picked = np.linspace(0, len(dataset) - 1, n).round().astype(int).tolist()
+    return [picked[i : i + batch_size] for i in range(0, n, batch_size)]
+
+
+@torch.no_grad()
+def validation_loss(policy: PolicyBase, dataset: SequenceDataset, batches: list[list[int]], seed: int,
+                    precision: str = "fp32") -> float:
+    """Mean training loss over held-out windows, the policy in eval mode. Losses that draw noise (diffusion's
+    timesteps and noise) draw it from the torch RNG reseeded with ``seed``, inside ``fork_rng`` so the training
+    stream is untouched (a resumed run stays bit-identical)."""
+    was_training = policy.training
+    policy.eval()
+    total, count = 0.0, 0
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        for indices in batches:
+            batch = default_collate([dataset[i] for i in indices])
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+                loss = policy.compute_loss(batch)["loss"].float()
+            total += float(loss) * len(indices)
+            count += len(indices)
+    policy.train(was_training)
+    return total / count

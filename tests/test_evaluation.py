@@ -1,0 +1,70 @@
+"""Closed-loop evaluation: rollouts one at a time and in lockstep batches."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from mgtorch.errors import ConfigError
+from mgtorch.training.dataset import SequenceDataset
+from mgtorch.training.evaluation import evaluate, rollout_successes
+from models.registry import make_policy
+
+
+def test_evaluate_returns_a_rate(demo_file: Path) -> None:
+    ds = SequenceDataset(demo_file, seq_len=1)
+    policy = make_policy("bc", None, ds.obs_dim, ds.action_dim)
+    policy.fit_normalizers(*ds.all_steps())
+    rate = evaluate(policy, "stack", "D0", episodes=1, horizon=20, seed=0)
+    assert 0.0 <= rate <= 1.0
+
+
+class _Replay(torch.nn.Module):
+    """Replays recorded demos open loop, one per batch row: episode k of an evaluation gets demo k's actions."""
+
+    def __init__(self, actions: list[np.ndarray], batch: int) -> None:
+        super().__init__()
+        self.actions, self.batch, self.resets, self.seen = actions, batch, -1, []
+
+    def reset(self) -> None:
+        self.resets += 1
+        self.step = 0
+        self.seen.append([])
+
+    def act(self, obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        first = self.resets * self.batch
+        assert obs.shape[0] == min(self.batch, len(self.actions) - first)
+        self.seen[-1].append(obs.clone())
+        rows = [a[self.step] if self.step < len(a) else np.zeros(a.shape[1])
+                for a in self.actions[first:first + obs.shape[0]]]
+        self.step += 1
+        return torch.from_numpy(np.stack(rows))
+
+
+def test_batched_rollouts_are_the_sequential_ones(demo_file: Path) -> None:
+    """Scripted demos recorded from reset seeds 0, 1, 2 replay to success whether their rollouts run one at a
+    time or in lockstep batches; an episode that ended stops stepping while the rest of its batch goes on."""
+    with h5py.File(demo_file) as f:
+        names = sorted(f["data"], key=lambda n: int(n.split("_")[1]))
+        assert [int(f["data"][n].attrs["seed"]) for n in names] == [0, 1, 2]
+        actions = [f["data"][n]["actions"][:] for n in names]
+    lengths = [len(a) for a in actions]
+    assert len(set(lengths)) > 1  # so some rows end before the others in a batch
+    for batch in (1, 2, 3):
+        policy = _Replay(actions, batch)
+        assert rollout_successes(policy, "stack", "D0", 3, horizon=max(lengths) + 20, seed=0, batch=batch) == [
+            True, True, True]
+        assert policy.resets + 1 == -(-3 // batch)  # one reset per batch
+        calls = policy.seen[-1] if batch == 3 else None
+        if calls is not None:  # all three in one batch: it ran until the longest demo's success
+            assert len(calls) == max(lengths)
+            for row, n in enumerate(lengths):
+                frozen = [c[row] for c in calls[n:]]  # the observation after its last step, kept in place
+                assert all(torch.equal(frozen[0], x) for x in frozen)
+                assert n == len(calls) or not torch.equal(calls[n - 1][row], calls[n][row])
+    with pytest.raises(ConfigError, match="batch"):
+        evaluate(_Replay(actions, 1), "stack", "D0", 3, batch=0)
