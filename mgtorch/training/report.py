@@ -53,9 +53,10 @@ def _setting(run: dict) -> dict[str, str]:
 
 
 def _differences(settings: list[dict[str, str]]) -> list[str]:
-    """The fields (other than steps and batch size, which have columns) whose values differ among ``settings``."""
-    fields = sorted({k for s in settings for k in s} - {"steps", "batch_size"})
-    return [k for k in fields if len({s.get(k, "") for s in settings}) > 1]
+    """The fields (other than steps and batch size, which have columns) whose values differ among ``settings``;
+    a field some runs lack (summaries written before ``policy_config`` was recorded) is not a difference."""
+    fields = sorted(set.intersection(*(set(s) for s in settings)) - {"steps", "batch_size"})
+    return [k for k in fields if len({s[k] for s in settings}) > 1]
 
 
 def aggregate(runs: list[dict]) -> list[dict]:
