@@ -13,10 +13,9 @@ measured under the same load; ``GemmConv1d`` takes the product path when trainin
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import torch
+from timing import timed, train_step
 from torch import nn
 
 from models.unet1d import GEMM_MIN_CHANNELS, GemmConv1d
@@ -25,24 +24,6 @@ SHAPES = [  # (in channels, out channels, sequence length)
     (64, 64, 16), (128, 128, 8), (256, 256, 16), (512, 512, 8), (1024, 512, 8),
     (512, 1024, 4), (1024, 1024, 4), (2048, 512, 4), (512, 512, 4),
 ]
-
-
-def timed(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.thread_time()
-        fn()
-        times.append(time.thread_time() - t)
-    return 1000 * statistics.median(times)
-
-
-def train_step(forward, x: torch.Tensor, bf16: bool):
-    def run() -> None:
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            y = forward(x)
-        y.float().sum().backward()
-    return run
 
 
 def infer(forward, x: torch.Tensor):
@@ -74,7 +55,7 @@ def main() -> None:
         cells = []
         for kind in ("fp32", "bf16", "infer"):
             t_native, t_gemm = (
-                timed(infer(f, x1) if kind == "infer" else train_step(f, x, kind == "bf16"), args.repeats)
+                1000 * timed(infer(f, x1) if kind == "infer" else train_step(f, x, kind == "bf16"), args.repeats, 1)
                 for f in (native, gemm.gemm_forward)
             )
             cells += [f"{t_native:.2f} / {t_gemm:.2f}", f"{t_native / t_gemm:.2f}x"]

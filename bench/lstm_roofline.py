@@ -24,28 +24,15 @@ CPU time of this thread is measured (``time.thread_time``), so other processes o
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import torch
+from timing import timed, train_step
 from torch import nn
 
 from models.optim import make_optimizer
 from models.registry import make_policy
 
 BATCH, SEQ, HIDDEN, LAYERS, ACTION_DIM = 100, 10, 400, 2, 7
-
-
-def timed(fn, repeats: int) -> float:
-    """Median CPU seconds of ``fn`` over ``repeats`` calls, after two warm-up calls."""
-    fn()
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.thread_time()
-        fn()
-        times.append(time.thread_time() - t)
-    return statistics.median(times)
 
 
 def product_floor(obs_dim: int, repeats: int) -> list[tuple[tuple[int, int, int], int, float]]:
@@ -83,14 +70,6 @@ def main() -> None:
     lstm = nn.LSTM(args.obs_dim, HIDDEN, LAYERS, batch_first=True)
     x = torch.randn(BATCH, SEQ, args.obs_dim)
 
-    def lstm_step(bf16: bool):
-        def run() -> None:
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                y, _ = lstm(x)
-            y.float().square().mean().backward()
-
-        return run
-
     policy = make_policy("bc_rnn", None, args.obs_dim, ACTION_DIM)
     policy.fit_normalizers(torch.randn(1000, args.obs_dim), torch.rand(1000, ACTION_DIM) * 2 - 1)
     policy.train()
@@ -104,8 +83,8 @@ def main() -> None:
         opt.step()
 
     t_step = timed(policy_step, args.repeats)
-    t_lstm = timed(lstm_step(False), args.repeats)
-    t_lstm_bf16 = timed(lstm_step(True), args.repeats)
+    t_lstm = timed(train_step(lambda v: lstm(v)[0], x, bf16=False), args.repeats)
+    t_lstm_bf16 = timed(train_step(lambda v: lstm(v)[0], x, bf16=True), args.repeats)
     floor_rows = product_floor(args.obs_dim, args.repeats)
     t_floor = sum(count * t for _, count, t in floor_rows)
     flops = sum(count * 2.0 * m * k * n for (m, k, n), count, _ in floor_rows)
