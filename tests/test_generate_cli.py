@@ -265,3 +265,21 @@ def test_report_tabulates_the_run(baseline: Path, tmp_path: Path) -> None:
     missing = subprocess.run([sys.executable, "-m", "mgtorch.datagen.report", str(tmp_path / "none")], cwd=REPO,
                              capture_output=True, text=True, timeout=120)
     assert missing.returncode == 2 and "no stats.json" in missing.stderr
+
+
+def test_report_plot_pools_runs_of_the_same_setting() -> None:
+    """Two runs of one (task, variant, perturb, adapt) count as one bar: all successes over all attempts, with the
+    binomial standard error of that pooled rate; other methods, groups and absent methods stay apart."""
+    from mgtorch.datagen.report import pooled_rate
+
+    def run(adapt: str, success: int, attempts: int, variant: str = "D0") -> dict:
+        return {"task": "stack", "variant": variant, "perturb": "none", "adapt": adapt, "num_success": success,
+                "num_attempts": attempts}
+
+    rows = [run("transform", 40, 50), run("transform", 90, 100), run("replay", 5, 50), run("transform", 1, 4, "D1")]
+    rate, err = pooled_rate(rows, ("stack", "D0", "none"), "transform")
+    assert rate == pytest.approx(100 * 130 / 150)  # not the first run's 80% nor the mean of 80% and 90%
+    assert err == pytest.approx(100 * (130 / 150 * 20 / 150 / 150) ** 0.5)
+    assert pooled_rate(rows, ("stack", "D0", "none"), "replay") == pytest.approx((10.0, 100 * (0.1 * 0.9 / 50) ** 0.5))
+    assert pooled_rate(rows, ("stack", "D1", "none"), "transform")[0] == pytest.approx(25.0)
+    assert pooled_rate(rows, ("stack", "D1", "none"), "dmp") is None

@@ -3,11 +3,13 @@
     python -m mgtorch.datagen.report data/generated --out data/reports/ablation
 
 Each run is one row: task, variant, adaptation method, scene dynamics, attempts, successes, generation rate,
-the subtask failures came from, and demos/min.
+the subtask failures came from, and demos/min. The plot has one bar per (task, variant, dynamics, adaptation
+method): runs sharing them (e.g. a 100- and a 1000-attempt run) are pooled, successes over attempts.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from mgtorch.reporting import find_json, grouped_bars, markdown_table, report_main, write_tables
@@ -35,14 +37,22 @@ def markdown(rows: list[dict]) -> str:
     return markdown_table(columns, cells) + "\n"
 
 
-def bar_plot(rows: list[dict], path: Path) -> None:
-    def rate(group: tuple, method: str) -> tuple[float, float] | None:
-        hit = [r for r in rows if (r["task"], r["variant"], r["perturb"]) == group and r["adapt"] == method]
-        return (100 * float(hit[0]["success_rate"]), 0.0) if hit else None
+def pooled_rate(rows: list[dict], group: tuple, method: str) -> tuple[float, float] | None:
+    """Generation rate (%) of every run of ``method`` in ``group`` (task, variant, perturb) pooled: all their
+    successes over all their attempts, with its binomial standard error; None when there is no such run."""
+    hit = [r for r in rows if (r["task"], r["variant"], r["perturb"]) == group and r["adapt"] == method]
+    attempts = sum(int(r["num_attempts"]) for r in hit)
+    if not attempts:
+        return None
+    rate = sum(int(r["num_success"]) for r in hit) / attempts
+    return 100 * rate, 100 * math.sqrt(rate * (1 - rate) / attempts)
 
+
+def bar_plot(rows: list[dict], path: Path) -> None:
     grouped_bars(path, sorted({(r["task"], r["variant"], r["perturb"]) for r in rows}),
-                 sorted({r["adapt"] for r in rows}), rate, lambda g: f"{g[0]} {g[1]}\n{g[2]}",
-                 "data generation rate (%)", "adapt", "Generation rate by adaptation method and scene dynamics")
+                 sorted({r["adapt"] for r in rows}), lambda g, m: pooled_rate(rows, g, m),
+                 lambda g: f"{g[0]} {g[1]}\n{g[2]}", "data generation rate (%, ± binomial s.e.)", "adapt",
+                 "Generation rate by adaptation method and scene dynamics")
 
 
 def write_report(roots: list[Path], out: Path) -> tuple[Path, Path, Path]:
