@@ -268,18 +268,43 @@ def test_report_tabulates_the_run(baseline: Path, tmp_path: Path) -> None:
 
 
 def test_report_plot_pools_runs_of_the_same_setting() -> None:
-    """Two runs of one (task, variant, perturb, adapt) count as one bar: all successes over all attempts, with the
-    binomial standard error of that pooled rate; other methods, groups and absent methods stay apart."""
+    """Two runs of one (task, variant, perturb, adapt) and setting count as one bar: all successes over all
+    attempts, with the binomial standard error of that pooled rate; other methods, groups and settings stay apart."""
     from mgtorch.datagen.report import pooled_rate
 
-    def run(adapt: str, success: int, attempts: int, variant: str = "D0") -> dict:
+    def run(adapt: str, success: int, attempts: int, variant: str = "D0", setting: str = "") -> dict:
         return {"task": "stack", "variant": variant, "perturb": "none", "adapt": adapt, "num_success": success,
-                "num_attempts": attempts}
+                "num_attempts": attempts, "setting": setting}
 
-    rows = [run("transform", 40, 50), run("transform", 90, 100), run("replay", 5, 50), run("transform", 1, 4, "D1")]
+    rows = [run("transform", 40, 50), run("transform", 90, 100), run("replay", 5, 50), run("transform", 1, 4, "D1"),
+            run("transform", 7, 10, setting="object_symmetry=False")]
     rate, err = pooled_rate(rows, ("stack", "D0", "none"), "transform")
     assert rate == pytest.approx(100 * 130 / 150)  # not the first run's 80% nor the mean of 80% and 90%
     assert err == pytest.approx(100 * (130 / 150 * 20 / 150 / 150) ** 0.5)
     assert pooled_rate(rows, ("stack", "D0", "none"), "replay") == pytest.approx((10.0, 100 * (0.1 * 0.9 / 50) ** 0.5))
+    assert pooled_rate(rows, ("stack", "D0", "none"), "transform object_symmetry=False")[0] == pytest.approx(70.0)
     assert pooled_rate(rows, ("stack", "D1", "none"), "transform")[0] == pytest.approx(25.0)
     assert pooled_rate(rows, ("stack", "D1", "none"), "dmp") is None
+
+
+def test_report_names_the_settings_that_differ(baseline: Path, tmp_path: Path) -> None:
+    """Copies of a real run whose config.yaml differs in one datagen field, or lacks it (a run from before the
+    field existed), get a setting naming just that field; the table keeps one row per run."""
+    import shutil
+
+    import yaml
+
+    from mgtorch.datagen.report import collect
+
+    config = yaml.safe_load((baseline / "config.yaml").read_text())
+    for name, value in (("on", True), ("off", False), ("old", None)):
+        run = tmp_path / name
+        run.mkdir()
+        shutil.copy(baseline / "stats.json", run / "stats.json")
+        cfg = {**config, "datagen": {k: v for k, v in config["datagen"].items() if k != "object_symmetry"}}
+        if value is not None:
+            cfg["datagen"]["object_symmetry"] = value
+        (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    settings = {Path(r["path"]).name: r["setting"] for r in collect([tmp_path])}
+    assert settings == {"on": "object_symmetry=True", "off": "object_symmetry=False", "old": "object_symmetry=-"}
+    assert [r["setting"] for r in collect([baseline])] == [""]  # a lone run names nothing

@@ -3,8 +3,11 @@
     python -m mgtorch.datagen.report data/generated --out data/reports/ablation
 
 Each run is one row: task, variant, adaptation method, scene dynamics, attempts, successes, generation rate,
-the subtask failures came from, and demos/min. The plot has one bar per (task, variant, dynamics, adaptation
-method): runs sharing them (e.g. a 100- and a 1000-attempt run) are pooled, successes over attempts.
+the subtask failures came from, and demos/min. A run's setting is its `config.yaml` (written beside stats.json):
+the adapter's and `datagen` fields and the source; where runs of one (task, variant, dynamics, method) differ in
+it, a `setting` column names the fields that differ (a field a run lacks, because it predates it, shows as `-`).
+The plot has one bar per (task, variant, dynamics, method, setting): runs of equal setting (e.g. a 100- and a
+1000-attempt run) are pooled, successes over attempts.
 """
 
 from __future__ import annotations
@@ -14,33 +17,65 @@ from pathlib import Path
 
 from mgtorch.reporting import find_json, grouped_bars, markdown_table, report_main, write_tables
 
-COLUMNS = ("task", "variant", "adapt", "perturb", "num_attempts", "num_success", "success_rate",
+COLUMNS = ("task", "variant", "adapt", "perturb", "setting", "num_attempts", "num_success", "success_rate",
            "num_problematic", "subtask_failures", "demos_per_min")
+KEY = ("task", "variant", "perturb", "adapt")
+
+
+def _setting(folder: Path) -> dict[str, str]:
+    """What changes a run's generation rate, flattened: the adapter's and datagen fields and the source."""
+    path = folder / "config.yaml"
+    if not path.exists():
+        return {}
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.to_container(OmegaConf.load(path))
+    flat = {f"adapt.{k}": v for k, v in cfg.get("adapt", {}).items() if k != "name"}
+    flat.update(cfg.get("datagen", {}))
+    flat.update({k: cfg[k] for k in ("source", "num_source_demos") if k in cfg})
+    return {k: str(v) for k, v in flat.items()}
+
+
+def _label_settings(rows: list[dict], settings: list[dict[str, str]]) -> None:
+    """``row["setting"]``: the fields whose values differ among the runs sharing the row's KEY ('' if none)."""
+    for row in rows:
+        peers = [s for r, s in zip(rows, settings, strict=True) if all(r[k] == row[k] for k in KEY)]
+        fields = sorted({f for s in peers for f in s})
+        differs = [f for f in fields if len({s.get(f, "-") for s in peers}) > 1]
+        mine = settings[rows.index(row)]
+        row["setting"] = " ".join(f"{f}={mine.get(f, '-')}" for f in differs)
 
 
 def collect(roots: list[Path]) -> list[dict]:
-    rows = []
+    rows, settings = [], []
     for folder, s in find_json(roots, "stats.json", "run `python generate.py` (or a `-m` sweep) first"):
         row = {k: s.get(k, "") for k in COLUMNS}
         row["subtask_failures"] = ";".join(f"{k}={v}" for k, v in sorted(s.get("subtask_failures", {}).items()))
         row["path"] = str(folder)
         rows.append(row)
-    return sorted(rows, key=lambda r: (r["task"], r["variant"], r["perturb"], r["adapt"]))
+        settings.append(_setting(folder))
+    _label_settings(rows, settings)
+    return sorted(rows, key=lambda r: tuple(r[k] for k in (*KEY, "setting")))
+
+
+def _series(row: dict) -> str:
+    return f"{row['adapt']} {row['setting']}".strip()
 
 
 def markdown(rows: list[dict]) -> str:
-    columns = ("task", "variant", "perturb", "adapt", "attempts", "successes", "rate (%)", "failures by subtask",
-               "demos/min")
-    cells = [(r["task"], r["variant"], r["perturb"], r["adapt"], r["num_attempts"], r["num_success"],
-              f"{100 * float(r['success_rate']):.1f}", r["subtask_failures"] or "-",
+    columns = ("task", "variant", "perturb", "adapt", "setting", "attempts", "successes", "rate (%)",
+               "failures by subtask", "demos/min")
+    cells = [(r["task"], r["variant"], r["perturb"], r["adapt"], r["setting"] or "-", r["num_attempts"],
+              r["num_success"], f"{100 * float(r['success_rate']):.1f}", r["subtask_failures"] or "-",
               f"{float(r['demos_per_min']):.0f}") for r in rows]
     return markdown_table(columns, cells) + "\n"
 
 
-def pooled_rate(rows: list[dict], group: tuple, method: str) -> tuple[float, float] | None:
-    """Generation rate (%) of every run of ``method`` in ``group`` (task, variant, perturb) pooled: all their
-    successes over all their attempts, with its binomial standard error; None when there is no such run."""
-    hit = [r for r in rows if (r["task"], r["variant"], r["perturb"]) == group and r["adapt"] == method]
+def pooled_rate(rows: list[dict], group: tuple, series: str) -> tuple[float, float] | None:
+    """Generation rate (%) of every run of ``series`` (the method and its setting) in ``group`` (task, variant,
+    perturb) pooled: all their successes over all their attempts, with its binomial standard error; None when
+    there is no such run."""
+    hit = [r for r in rows if (r["task"], r["variant"], r["perturb"]) == group and _series(r) == series]
     attempts = sum(int(r["num_attempts"]) for r in hit)
     if not attempts:
         return None
@@ -50,7 +85,7 @@ def pooled_rate(rows: list[dict], group: tuple, method: str) -> tuple[float, flo
 
 def bar_plot(rows: list[dict], path: Path) -> None:
     grouped_bars(path, sorted({(r["task"], r["variant"], r["perturb"]) for r in rows}),
-                 sorted({r["adapt"] for r in rows}), lambda g, m: pooled_rate(rows, g, m),
+                 sorted({_series(r) for r in rows}), lambda g, m: pooled_rate(rows, g, m),
                  lambda g: f"{g[0]} {g[1]}\n{g[2]}", "data generation rate (%, ± binomial s.e.)", "adapt",
                  "Generation rate by adaptation method and scene dynamics")
 
