@@ -1,6 +1,7 @@
 """Train an imitation policy on a generated dataset: `python train.py task=square policy=diffusion`.
 
-`python train.py mode=eval ckpt=<file.pt> [task=...] [eval_episodes=N]` rolls a checkpoint out alone;
+`python train.py mode=eval ckpt=<file.pt> [task.variant=...] [eval_episodes=N]` rolls a checkpoint out alone, in the
+task it was trained on unless the command line says otherwise;
 `resume=true` continues a run from `<out>/last.pt`; `-m seed=0,1,2` sweeps seeds (aggregate them with
 `python -m mgtorch.training.report data/runs`).
 See conf/train.yaml; the schema is mgtorch/training/trainer.py (TrainConfig).
@@ -13,6 +14,7 @@ import json
 import hydra
 import torch
 from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from mgtorch.cli import register_schema, run_cli, to_typed
@@ -23,12 +25,17 @@ ConfigStore.instance().store(name="train_schema", node=TrainConfig)
 register_schema(TaskConfig, PolicySelect, DataConfig)
 
 
+def _override_keys() -> set[str]:
+    """The config keys this run's command line sets (``task``, ``task.variant``, ...)."""
+    return {o.split("=", 1)[0].lstrip("+~") for o in HydraConfig.get().overrides.task}
+
+
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     def job() -> None:
         torch.set_num_threads(1)
         tcfg = to_typed(cfg, TrainConfig)
-        summary = evaluate_checkpoint(tcfg) if tcfg.mode == "eval" else train(tcfg)
+        summary = evaluate_checkpoint(tcfg, _override_keys()) if tcfg.mode == "eval" else train(tcfg)
         print(json.dumps(summary))
 
     run_cli(job)

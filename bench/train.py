@@ -8,7 +8,9 @@ settings (bc_rnn: batch 100, sequence 10; diffusion: batch 256, horizon 16, the 
 and the compact preset): optimiser steps per second and samples per second (steps x batch), then inference time
 per action chunk in closed loop (bc/bc_rnn: one action; diffusion: one DDIM denoising of a chunk of
 n_action_steps actions), median over repeated calls on real observations with batch 1. The "(bf16)" rows train
-as `train.py precision=bf16` does (autocast to bfloat16; inference stays fp32); the peers run fp32.
+as `train.py precision=bf16` does (autocast to bfloat16; inference stays fp32); the peers run fp32, their
+default. train.py's default, precision=auto, is bf16 on CPUs with native bfloat16 (AMX / AVX512-BF16) and fp32
+elsewhere: the ratio lines name which one the default is on this host.
 --peers also runs, in the same run with the same shapes and thread count, robomimic 0.3.0's BC-RNN-GMM
 (bench/peers/robomimic_bc_rnn.py in bench/.venv-robomimic) and lerobot 0.4.4's DiffusionPolicy at the published
 size (bench/peers/lerobot_diffusion.py in bench/.venv-lerobot); `bash bench/setup_peers.sh` makes both venvs.
@@ -31,6 +33,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from mgtorch.training.dataset import SequenceDataset
+from mgtorch.training.trainer import resolve_precision
 from models.diffusion import COMPACT
 from models.optim import make_optimizer
 from models.registry import make_config, make_policy
@@ -163,7 +166,7 @@ def main() -> None:
                   f"{peer['iters_per_s'] * peer['batch_size']:>10.0f}")
             print(f"ratio bc_rnn mgtorch / robomimic iterations/s: fp32 {ratio:.2f}x" + (
                 f", bf16 {rows['bc_rnn (bf16)']['steps_per_s'] / peer['iters_per_s']:.2f}x" if "bc_rnn (bf16)" in rows
-                else "") + " (goal >= 1.5x)")
+                else "") + f" (goal >= 1.5x; train.py's default here: {resolve_precision('auto')})")
         loop = robomimic_peer(0, 0, args.seconds, args.threads, data=data)
         if loop is not None:  # robomimic's own loop on the same file, loading included (as ours is above)
             split = ", ".join(f"{k[5:]} {v:.1f}" for k, v in loop["ms_per_iter"].items() if k != "Time_Epoch")

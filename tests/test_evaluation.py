@@ -26,9 +26,9 @@ def test_evaluate_returns_a_rate(demo_file: Path) -> None:
 class _Replay(torch.nn.Module):
     """Replays recorded demos open loop, one per batch row: episode k of an evaluation gets demo k's actions."""
 
-    def __init__(self, actions: list[np.ndarray], batch: int) -> None:
+    def __init__(self, actions: list[np.ndarray], batch: int, obs_dim: int) -> None:
         super().__init__()
-        self.actions, self.batch, self.resets, self.seen = actions, batch, -1, []
+        self.actions, self.batch, self.obs_dim, self.resets, self.seen = actions, batch, obs_dim, -1, []
 
     def reset(self) -> None:
         self.resets += 1
@@ -54,8 +54,9 @@ def test_batched_rollouts_are_the_sequential_ones(demo_file: Path) -> None:
         actions = [f["data"][n]["actions"][:] for n in names]
     lengths = [len(a) for a in actions]
     assert len(set(lengths)) > 1  # so some rows end before the others in a batch
+    obs_dim = SequenceDataset(demo_file).obs_dim  # what the rollouts must hand the policy
     for batch in (1, 2, 3):
-        policy = _Replay(actions, batch)
+        policy = _Replay(actions, batch, obs_dim)
         assert rollout_successes(policy, "stack", "D0", 3, horizon=max(lengths) + 20, seed=0, batch=batch) == [
             True, True, True]
         assert policy.resets + 1 == -(-3 // batch)  # one reset per batch
@@ -67,4 +68,6 @@ def test_batched_rollouts_are_the_sequential_ones(demo_file: Path) -> None:
                 assert all(torch.equal(frozen[0], x) for x in frozen)
                 assert n == len(calls) or not torch.equal(calls[n - 1][row], calls[n][row])
     with pytest.raises(ConfigError, match="batch"):
-        evaluate(_Replay(actions, 1), "stack", "D0", 3, batch=0)
+        evaluate(_Replay(actions, 1, obs_dim), "stack", "D0", 3, batch=0)
+    with pytest.raises(ConfigError, match=f"takes {obs_dim + 1}-dim observations but stack D0 gives {obs_dim}-dim"):
+        evaluate(_Replay(actions, 1, obs_dim + 1), "stack", "D0", 1)

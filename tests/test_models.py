@@ -23,6 +23,7 @@ from models import (
     make_policy,
     save_policy,
 )
+from models.diffusion import COMPACT
 from models.ema import EMA
 from models.gmm import GMMHead, gmm_log_prob, gmm_sample
 from models.optim import lr_lambda
@@ -292,14 +293,17 @@ def test_lr_schedule_warms_up_then_decays() -> None:
     assert lr_lambda(BCConfig(), 100)(50) == 1.0
 
 
-@pytest.mark.parametrize("prediction_type", ["sample", "epsilon"])
-def test_diffusion_denoises_to_the_demonstrated_actions(prediction_type: str) -> None:
+@pytest.mark.parametrize(("prediction_type", "ddim_steps"),
+                         [("sample", 4), ("epsilon", 4), ("sample", COMPACT["num_inference_steps"])])
+def test_diffusion_denoises_to_the_demonstrated_actions(prediction_type: str, ddim_steps: int) -> None:
     """After a short fit, the whole inference path (DDIM from noise, clipping, unnormalising, the chunk's start
     at the current step) returns the demonstrated action: the first action ``act`` returns at an episode's
-    start, and every chunk start after it, matches ``actions[t]`` far better than the data's spread."""
+    start, and every chunk start after it, matches ``actions[t]`` far better than the data's spread. Also at the
+    compact preset's DDIM steps (models.diffusion.COMPACT)."""
     torch.manual_seed(0)
     obs, actions = _episodes()
-    fast = {**FAST["diffusion"], "prediction_type": prediction_type, "use_ema": False}
+    fast = {**FAST["diffusion"], "prediction_type": prediction_type, "use_ema": False,
+            "num_inference_steps": ddim_steps}
     policy = make_policy("diffusion", fast, OBS_DIM, ACTION_DIM)
     cfg = policy.cfg
     _fit(policy, obs, actions, 300)

@@ -33,7 +33,7 @@ def test_sweep_report(generated_file: Path, tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     sweep = subprocess.run(
         [sys.executable, str(REPO / "train.py"), "-m", "seed=0,1,2", "policy=bc", "+policy.overrides.hidden_dims=[32]",
-         f"data.path={generated_file}", "steps=4", "batch_size=32", "eval_every=2", "eval_episodes=2",
+         f"data.path={generated_file}", "steps=4", "batch_size=32", "precision=fp32", "eval_every=2", "eval_episodes=2",
          "eval_horizon=10", "wandb=disabled", f"out={runs}/bc_seed${{seed}}", f"hydra.sweep.dir={tmp_path / 'hydra'}"],
         cwd=REPO, capture_output=True, text=True, timeout=240)
     assert sweep.returncode == 0, sweep.stderr

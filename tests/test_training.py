@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import struct
 import subprocess
 import sys
@@ -88,17 +89,44 @@ def test_cli_trains_and_evaluates(demo_file: Path, tmp_path: Path) -> None:
     out = tmp_path / "cli"
     base = [sys.executable, str(REPO / "train.py"), "policy=bc", f"hydra.run.dir={tmp_path / 'hydra'}"]
     run = subprocess.run([*base, f"data.path={demo_file}", "steps=5", "batch_size=8", "eval_episodes=1",
-                          "eval_horizon=10", f"out={out}"], cwd=REPO, capture_output=True, text=True, timeout=120)
+                          "eval_horizon=10", "task.perturb=dynamic", f"out={out}"], cwd=REPO, capture_output=True,
+                         text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     records = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert records[-1]["step"] == 5 and 0.0 <= records[-1]["success_rate"] <= 1.0
     assert (out / "last.pt").is_file() and (out / "best.pt").is_file()
-    ev = subprocess.run([*base, "mode=eval", f"ckpt={out / 'best.pt'}", "eval_episodes=1", "eval_horizon=10"],
-                        cwd=REPO, capture_output=True, text=True, timeout=120)
+    trained_on = {"name": "stack", "variant": "D0", "perturb": "dynamic"}
+    for ckpt in ("best.pt", "last.pt"):  # each checkpoint records the task it was trained and evaluated in
+        assert load_policy(out / ckpt)[1]["extra"]["task"] == trained_on
+
+    def evaluate(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([*base, "mode=eval", f"ckpt={out / 'best.pt'}", "eval_episodes=1", "eval_horizon=10",
+                               *args], cwd=REPO, capture_output=True, text=True, timeout=120)
+
+    ev = evaluate()  # no task on the command line: the checkpoint's own (default task.perturb is none)
     assert ev.returncode == 0, ev.stderr
-    assert 0.0 <= json.loads(ev.stdout.strip().splitlines()[-1])["success_rate"] <= 1.0
+    result = json.loads(ev.stdout.strip().splitlines()[-1])
+    assert 0.0 <= result["success_rate"] <= 1.0
+    assert (result["task"], result["variant"], result["perturb"]) == ("stack", "D0", "dynamic")
+    ev = evaluate("task.perturb=none")  # a field set on the command line wins
+    assert ev.returncode == 0, ev.stderr
+    assert json.loads(ev.stdout.strip().splitlines()[-1])["perturb"] == "none"
+    ev = evaluate("task=square")  # another task: Square's observations do not fit a Stack policy
+    assert ev.returncode == 2 and "takes 32-dim observations but square D0 gives 29-dim" in ev.stderr, ev.stderr
     bad = subprocess.run([*base, "+nonsense=1"], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "nonsense" in bad.stderr
+
+
+def test_checkpoint_task_takes_the_recorded_task_unless_the_command_line_sets_it() -> None:
+    from mgtorch.datagen.config import TaskConfig
+    from mgtorch.training.trainer import checkpoint_task
+
+    cfg = TrainConfig(task=TaskConfig(name="stack", variant="D2", perturb="none"))
+    meta = {"extra": {"task": {"name": "square", "variant": "D1", "perturb": "dynamic"}}}
+    assert checkpoint_task(cfg, meta) == TaskConfig("square", "D1", "dynamic")
+    assert checkpoint_task(cfg, meta, {"task.variant", "steps"}) == TaskConfig("square", "D2", "dynamic")
+    assert checkpoint_task(cfg, meta, {"task"}) == cfg.task  # task=... names the whole task
+    assert checkpoint_task(cfg, {"extra": {"step": 3}}) == cfg.task  # a checkpoint from before tasks were recorded
 
 
 # --- resume, wandb --------------------------------------------------------------------------------------------
@@ -142,7 +170,8 @@ def test_validation_loss_is_the_held_out_loss(demo_file: Path, tmp_path: Path) -
     policy, _ = load_policy(summary["last"])
     batch = {"obs": torch.from_numpy(np.stack([valid.window(i)[0] for i in range(len(valid))])),
              "actions": torch.from_numpy(np.stack([valid.window(i)[1] for i in range(len(valid))]))}
-    with torch.no_grad():
+    bf16 = summary["precision"] == "bf16"  # the default, auto, is bf16 on CPUs with native bfloat16
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):  # as the run computed it
         assert logged[4] == pytest.approx(float(policy.compute_loss(batch)["loss"]), rel=1e-5)
     assert logged[2] != logged[4]
 
@@ -307,3 +336,15 @@ def test_bf16_training_learns_and_bad_precision_is_named(demo_file: Path, tmp_pa
     _, meta = load_policy(out / "last.pt")
     weights = torch.load(out / "last.pt", weights_only=True)["state_dict"]
     assert all(w.dtype != torch.bfloat16 for w in weights.values())  # the weights stay fp32
+
+
+def test_auto_precision_follows_the_cpus_bfloat16_flags() -> None:
+    """The default (`auto`) trains in bf16 exactly where /proc/cpuinfo lists native bfloat16 (AMX or AVX512-BF16),
+    and a summary would record what ran, never `auto`; explicit choices are kept."""
+    cpuinfo = Path("/proc/cpuinfo")
+    if not cpuinfo.exists():
+        pytest.skip("no /proc/cpuinfo to read the CPU flags from")
+    flags = set(re.search(r"^flags\s*:(.*)$", cpuinfo.read_text(), re.M).group(1).split())
+    expected = "bf16" if flags & {"amx_bf16", "avx512_bf16"} else "fp32"
+    assert TrainConfig().precision == expected
+    assert (TrainConfig(precision="fp32").precision, TrainConfig(precision="bf16").precision) == ("fp32", "bf16")

@@ -1,7 +1,7 @@
 # CPU-sized preset (models/diffusion.py COMPACT); drop these overrides for the published sizes.
 name: diffusion
 overrides:
-  down_dims: [64, 128]
+  down_dims: [128, 256]
   diffusion_step_embed_dim: 64
-  num_inference_steps: 4
+  num_inference_steps: 2
   prediction_type: sample  # fits far faster than epsilon on CPU budgets (models/diffusion.py COMPACT)

@@ -68,6 +68,10 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
     for first in range(0, episodes, batch):
         ids = list(range(first, min(first + batch, episodes)))
         obs = [env.reset(seed=seed + i) for env, i in zip(envs, ids, strict=False)]
+        dim = obs_vector(obs[0], obs_keys).shape[-1]
+        if dim != policy.obs_dim:
+            raise ConfigError(f"the policy takes {policy.obs_dim}-dim observations but {task} {variant} gives "
+                              f"{dim}-dim ones: roll it out in the task it was trained on (task=<name>)")
         policy.reset()
         writers = {j: VideoWriter(video_dir / f"{video_tag}ep{i}.mp4", envs[j])
                    for j, i in enumerate(ids) if i < videos and video_dir}

@@ -8,7 +8,7 @@ import math
 import os
 import random
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,7 +38,20 @@ from models.checkpoint import load_policy, save_policy
 from models.optim import lr_lambda, make_optimizer
 from models.registry import get_spec, make_config, make_policy
 
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+def native_bf16() -> bool:
+    """Whether this CPU multiplies bfloat16 in hardware (AMX tiles or AVX512-BF16), so autocast pays off."""
+    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
+
+
+def resolve_precision(precision: str) -> str:
+    """``auto`` -> ``bf16`` on CPUs with native bfloat16 (:func:`native_bf16`), else ``fp32``."""
+    if precision != "auto":
+        return precision
+    return "bf16" if native_bf16() else "fp32"
 
 
 @dataclass
@@ -72,9 +85,10 @@ class TrainConfig:
     log_every: int = 50  # a metrics record every N steps (and at every evaluation and the last step)
     wandb: str = "offline"  # disabled | offline | online
     videos: int = 0  # record the first N rollouts of each evaluation as MP4 (<out>/videos; needs offscreen GL)
-    # fp32 | bf16: bf16 runs the forward pass under torch.autocast (bfloat16 matmuls and convolutions, fp32
-    # weights, optimiser and loss reductions); on CPUs with AMX / AVX512-BF16 it trains several times faster
-    precision: str = "fp32"
+    # auto | fp32 | bf16: bf16 runs the forward pass under torch.autocast (bfloat16 matmuls and convolutions, fp32
+    # weights, optimiser and loss reductions), 2-2.8x faster on CPUs with AMX; auto picks bf16 where the CPU has
+    # native bfloat16 (AMX / AVX512-BF16) and fp32 elsewhere. Summaries record the precision that ran.
+    precision: str = "auto"
     progress: bool = True  # progress bars for training and rollouts (stderr)
 
     def __post_init__(self) -> None:
@@ -91,6 +105,7 @@ class TrainConfig:
             raise ConfigError(f"resume must be true or false, got {self.resume!r}")
         if self.precision not in PRECISIONS:
             raise ConfigError(f"precision must be one of {list(PRECISIONS)}, got {self.precision!r}")
+        self.precision = resolve_precision(self.precision)
         if self.wandb not in WANDB_MODES:
             raise ConfigError(f"wandb must be one of {list(WANDB_MODES)}, got {self.wandb!r}")
         get_spec(self.policy.name)  # unknown policy fails at start-up
@@ -197,12 +212,14 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
     log = MetricLog(metrics_path, resume=resuming, wandb_run=wandb_run)
     start, elapsed_before, first_step = time.time(), progress.elapsed_s, progress.step
 
+    trained_on = {"task": dataclasses.asdict(cfg.task)}  # so that mode=eval rolls a checkpoint out where it belongs
+
     def save_last() -> None:
         progress.elapsed_s = elapsed_before + time.time() - start
         state = {"settings": settings, "progress": dataclasses.asdict(progress), "optimizer": optimizer.state_dict(),
                  "scheduler": scheduler.state_dict(), "rng": rng_state()}
         save_policy(last_path, cfg.policy.name, pcfg, policy,
-                    {"step": progress.step, "loss": progress.loss, "train_state": state})
+                    {"step": progress.step, "loss": progress.loss, "train_state": state, **trained_on})
 
     n_batches = batches_per_epoch(len(dataset), cfg.batch_size)
     bar = tqdm(total=cfg.steps, initial=progress.step, desc=f"training {name} seed {cfg.seed}", unit="step",
@@ -240,7 +257,7 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
                     if progress.last_rate > progress.best_rate:
                         progress.best_rate = progress.last_rate
                         save_policy(out / "best.pt", cfg.policy.name, pcfg, policy,
-                                    {"step": step, "success_rate": progress.last_rate})
+                                    {"step": step, "success_rate": progress.last_rate, **trained_on})
                 if step % cfg.log_every == 0 or final or "success_rate" in record or "valid_loss" in record:
                     record["time_s"] = round(elapsed_before + time.time() - start, 2)
                     log.log(record)
@@ -255,7 +272,8 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
         if progress.step > first_step:
             save_last()
         if progress.best_rate < 0:  # no evaluation ran: best is last
-            save_policy(out / "best.pt", cfg.policy.name, pcfg, policy, {"step": progress.step, "loss": progress.loss})
+            save_policy(out / "best.pt", cfg.policy.name, pcfg, policy,
+                        {"step": progress.step, "loss": progress.loss, **trained_on})
     except BaseException:
         bar.close()
         log.close(failed=True)
@@ -274,13 +292,28 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
     return summary
 
 
-def evaluate_checkpoint(cfg: TrainConfig) -> dict[str, Any]:
+def checkpoint_task(cfg: TrainConfig, meta: dict[str, Any], explicit: Collection[str] = ()) -> TaskConfig:
+    """The task a checkpoint is rolled out in: the one it was trained on (checkpoints record it), except what the
+    command line sets (``explicit``: Hydra's override keys; ``task=...`` replaces it all, ``task.<field>=...``
+    that field). A checkpoint from before tasks were recorded uses ``cfg.task``."""
+    trained = meta.get("extra", {}).get("task")
+    if not isinstance(trained, dict) or "task" in explicit:
+        return cfg.task
+    ours = dataclasses.asdict(cfg.task)
+    known = {k: v for k, v in trained.items() if k in ours}
+    return TaskConfig(**{**ours, **known, **{k: ours[k] for k in ours if f"task.{k}" in explicit}})
+
+
+def evaluate_checkpoint(cfg: TrainConfig, explicit: Collection[str] = ()) -> dict[str, Any]:
+    """Roll ``cfg.ckpt`` out alone, in :func:`checkpoint_task`'s task."""
     policy, meta = load_policy(cfg.ckpt)
+    task = checkpoint_task(cfg, meta, explicit)
     video_dir = Path(cfg.out) / "videos" if cfg.out else Path(cfg.ckpt).parent / "videos"
-    rate = evaluate(policy, cfg.task.name, cfg.task.variant, max(1, cfg.eval_episodes), cfg.eval_horizon,
-                    seed=10_000 + cfg.seed, perturb=cfg.task.perturb, videos=cfg.videos, video_dir=video_dir,
+    rate = evaluate(policy, task.name, task.variant, max(1, cfg.eval_episodes), cfg.eval_horizon,
+                    seed=10_000 + cfg.seed, perturb=task.perturb, videos=cfg.videos, video_dir=video_dir,
                     video_tag=f"{Path(cfg.ckpt).stem}_", progress=cfg.progress)
-    result = {"ckpt": cfg.ckpt, "policy": meta["name"], "episodes": max(1, cfg.eval_episodes), "success_rate": rate}
+    result = {"ckpt": cfg.ckpt, "policy": meta["name"], "task": task.name, "variant": task.variant,
+              "perturb": task.perturb, "episodes": max(1, cfg.eval_episodes), "success_rate": rate}
     if cfg.videos and video_dir.is_dir():
         result["videos"] = str(video_dir)
     return result
