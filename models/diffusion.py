@@ -145,6 +145,9 @@ def _schedulers(cfg: DiffusionConfig) -> tuple[Any, Any]:
     }
     train = DDPMScheduler(variance_type="fixed_small", **common)
     if cfg.inference_scheduler == "ddim":
+        # diffusers' default "leading" spacing: at 2 steps the net is queried at t = 50, then 0. "trailing" (t = 99,
+        # 49) scored 16-24% on Stack checkpoints of the compact preset that score 56-78% this way (same episodes),
+        # and 1 trailing step (t = 99, one x0 prediction from pure noise) 0%
         infer = DDIMScheduler(set_alpha_to_one=True, steps_offset=0, **common)
     else:
         infer = DDPMScheduler(variance_type="fixed_small", **common)
