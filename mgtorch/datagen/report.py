@@ -38,11 +38,10 @@ def _setting(folder: Path) -> dict[str, str]:
 
 def _label_settings(rows: list[dict], settings: list[dict[str, str]]) -> None:
     """``row["setting"]``: the fields whose values differ among the runs sharing the row's KEY ('' if none)."""
-    for row in rows:
+    for row, mine in zip(rows, settings, strict=True):
         peers = [s for r, s in zip(rows, settings, strict=True) if all(r[k] == row[k] for k in KEY)]
         fields = sorted({f for s in peers for f in s})
         differs = [f for f in fields if len({s.get(f, "-") for s in peers}) > 1]
-        mine = settings[rows.index(row)]
         row["setting"] = " ".join(f"{f}={mine.get(f, '-')}" for f in differs)
 
 
