@@ -54,6 +54,7 @@ def grouped_bars(path: Path, groups: list[tuple], series: list[str],
     width = 0.8 / max(len(series), 1)
     legend_width = 0.3 + 0.075 * max((len(s) for s in series), default=0)  # inches, for the legend at the right
     fig, ax = plt.subplots(figsize=(max(6, 1.6 * len(groups)) + legend_width, 4))
+    palette = plt.get_cmap("tab10" if len(series) <= 10 else "tab20").colors  # no two series share a colour up to 20
     for j, s in enumerate(series):
         xs, ys, errs = [], [], []
         for i, g in enumerate(groups):
@@ -63,7 +64,7 @@ def grouped_bars(path: Path, groups: list[tuple], series: list[str],
                 ys.append(v[0])
                 errs.append(v[1])
         errs = [e if e > 0 else float("nan") for e in errs]  # NaN: no error bar (a single seed has no spread)
-        bars = ax.bar(xs, ys, width, yerr=errs, capsize=3, label=s)
+        bars = ax.bar(xs, ys, width, yerr=errs, capsize=3, label=s, color=palette[j % len(palette)])
         ax.bar_label(bars, fmt="%.0f", fontsize=7)
     ax.set_xticks(range(len(groups)), [group_label(g) for g in groups])
     ax.set_ylabel(ylabel)
