@@ -33,7 +33,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from mgtorch.training.dataset import SequenceDataset
-from mgtorch.training.trainer import resolve_precision
+from mgtorch.training.precision import autocast, resolve_precision
 from models.diffusion import COMPACT
 from models.optim import make_optimizer
 from models.registry import make_config, make_policy
@@ -63,7 +63,7 @@ def train_speed(name: str, overrides: dict, batch_size: int, data: Path, seconds
                         generator=torch.Generator().manual_seed(0))
 
     def step(batch: dict) -> None:
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):  # as train.py precision=
+        with autocast(precision):  # as train.py precision=
             loss = policy.compute_loss(batch)["loss"].float()
         opt.zero_grad(set_to_none=True)
         loss.backward()

@@ -17,6 +17,7 @@ import torch
 
 from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.training.dataset import SequenceDataset
+from mgtorch.training.precision import autocast
 from mgtorch.training.state import batches_per_epoch, epoch_batches
 from mgtorch.training.trainer import DataConfig, PolicySelect, TrainConfig, train
 from models.checkpoint import load_policy
@@ -170,8 +171,7 @@ def test_validation_loss_is_the_held_out_loss(demo_file: Path, tmp_path: Path) -
     policy, _ = load_policy(summary["last"])
     batch = {"obs": torch.from_numpy(np.stack([valid.window(i)[0] for i in range(len(valid))])),
              "actions": torch.from_numpy(np.stack([valid.window(i)[1] for i in range(len(valid))]))}
-    bf16 = summary["precision"] == "bf16"  # the default, auto, is bf16 on CPUs with native bfloat16
-    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):  # as the run computed it
+    with torch.no_grad(), autocast(summary["precision"]):  # as the run computed it (auto: bf16 on AMX CPUs)
         assert logged[4] == pytest.approx(float(policy.compute_loss(batch)["loss"]), rel=1e-5)
     assert logged[2] != logged[4]
 

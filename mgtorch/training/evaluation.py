@@ -14,6 +14,7 @@ from mgtorch.envs.base import ManipulationEnv
 from mgtorch.errors import ConfigError
 from mgtorch.render import VideoWriter, offscreen_available
 from mgtorch.training.dataset import DEFAULT_OBS_KEYS, SequenceDataset, obs_vector
+from mgtorch.training.precision import autocast
 from models.base import PolicyBase
 
 EVAL_BATCH = 50  # rollouts stepped in lockstep, the policy called once per control step for all of them
@@ -129,7 +130,7 @@ def validation_loss(policy: PolicyBase, dataset: SequenceDataset, batches: list[
         torch.manual_seed(seed)
         for indices in batches:
             batch = default_collate([dataset[i] for i in indices])
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+            with autocast(precision):
                 loss = policy.compute_loss(batch)["loss"].float()
             total += float(loss) * len(indices)
             count += len(indices)

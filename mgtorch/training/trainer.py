@@ -24,6 +24,7 @@ from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.training.dataset import SequenceDataset
 from mgtorch.training.evaluation import evaluate, validation_loss, validation_windows
 from mgtorch.training.metrics import WANDB_MODES, MetricLog, start_wandb
+from mgtorch.training.precision import PRECISIONS, autocast, resolve_precision
 from mgtorch.training.state import (
     Progress,
     batches_per_epoch,
@@ -37,21 +38,6 @@ from mgtorch.training.state import (
 from models.checkpoint import load_policy, save_policy
 from models.optim import lr_lambda, make_optimizer
 from models.registry import get_spec, make_config, make_policy
-
-PRECISIONS = ("auto", "fp32", "bf16")
-
-
-def native_bf16() -> bool:
-    """Whether this CPU multiplies bfloat16 in hardware (AMX tiles or AVX512-BF16), so autocast pays off."""
-    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
-    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
-
-
-def resolve_precision(precision: str) -> str:
-    """``auto`` -> ``bf16`` on CPUs with native bfloat16 (:func:`native_bf16`), else ``fp32``."""
-    if precision != "auto":
-        return precision
-    return "bf16" if native_bf16() else "fp32"
 
 
 @dataclass
@@ -230,7 +216,7 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
             for indices in epoch_batches(len(dataset), cfg.batch_size, cfg.seed, epoch)[done:]:
                 # collated here, not by a DataLoader: each DataLoader iterator draws from the global RNG
                 batch = default_collate([dataset[i] for i in indices])
-                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.precision == "bf16"):
+                with autocast(cfg.precision):
                     loss = policy.compute_loss(batch)["loss"].float()
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"loss became {loss.item()} at step {progress.step}")
