@@ -23,6 +23,16 @@ def find_json(roots: list[Path], name: str, hint: str) -> list[tuple[Path, dict]
     return found
 
 
+def differing_fields(settings: list[dict[str, str]], missing: str | None = None) -> list[str]:
+    """The fields whose values differ among ``settings``, sorted. A field some settings lack is skipped when
+    ``missing`` is None (it is unknown there), else it counts as the value ``missing`` there."""
+    if missing is None:
+        fields = set.intersection(*(set(s) for s in settings)) if settings else set()
+    else:
+        fields = {f for s in settings for f in s}
+    return [f for f in sorted(fields) if len({s.get(f, missing) for s in settings}) > 1]
+
+
 def markdown_table(columns: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
     """A markdown table: the header row, the separator, one line per row of cells (no trailing newline)."""
     lines = ["| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]

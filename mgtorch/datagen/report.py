@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from mgtorch.reporting import find_json, grouped_bars, markdown_table, report_main, write_tables
+from mgtorch.reporting import differing_fields, find_json, grouped_bars, markdown_table, report_main, write_tables
 
 COLUMNS = ("task", "variant", "adapt", "perturb", "setting", "num_attempts", "num_success", "success_rate",
            "num_problematic", "subtask_failures", "demos_per_min")
@@ -38,11 +38,12 @@ def _setting(folder: Path) -> dict[str, str]:
 
 def _label_settings(rows: list[dict], settings: list[dict[str, str]]) -> None:
     """``row["setting"]``: the fields whose values differ among the runs sharing the row's KEY ('' if none)."""
+    families: dict[tuple, list[dict[str, str]]] = {}
+    for row, setting in zip(rows, settings, strict=True):
+        families.setdefault(tuple(row[k] for k in KEY), []).append(setting)
+    differs = {key: differing_fields(family, missing="-") for key, family in families.items()}
     for row, mine in zip(rows, settings, strict=True):
-        peers = [s for r, s in zip(rows, settings, strict=True) if all(r[k] == row[k] for k in KEY)]
-        fields = sorted({f for s in peers for f in s})
-        differs = [f for f in fields if len({s.get(f, "-") for s in peers}) > 1]
-        row["setting"] = " ".join(f"{f}={mine.get(f, '-')}" for f in differs)
+        row["setting"] = " ".join(f"{f}={mine.get(f, '-')}" for f in differs[tuple(row[k] for k in KEY)])
 
 
 def collect(roots: list[Path]) -> list[dict]:

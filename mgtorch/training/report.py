@@ -18,7 +18,7 @@ import json
 import statistics
 from pathlib import Path
 
-from mgtorch.reporting import find_json, grouped_bars, markdown_table, report_main, write_tables
+from mgtorch.reporting import differing_fields, find_json, grouped_bars, markdown_table, report_main, write_tables
 
 KEYS = ("task", "variant", "policy", "adapt")
 SETTING = ("data", "steps", "batch_size", "precision")  # with the policy config: equal within a row
@@ -55,8 +55,7 @@ def _setting(run: dict) -> dict[str, str]:
 def _differences(settings: list[dict[str, str]]) -> list[str]:
     """The fields (other than steps and batch size, which have columns) whose values differ among ``settings``;
     a field some runs lack (summaries written before ``policy_config`` was recorded) is not a difference."""
-    fields = sorted(set.intersection(*(set(s) for s in settings)) - {"steps", "batch_size"})
-    return [k for k in fields if len({s[k] for s in settings}) > 1]
+    return [k for k in differing_fields(settings) if k not in ("steps", "batch_size")]
 
 
 def aggregate(runs: list[dict]) -> list[dict]:
