@@ -6,11 +6,13 @@ Data: a generated robomimic HDF5 (default: the Stack D0 demos `python generate.p
 mgtorch's own SequenceDataset/DataLoader, so the figure includes batching. Per policy, at the published
 settings (bc_rnn: batch 100, sequence 10; diffusion: batch 256, horizon 16, the published U-Net (256, 512, 1024)
 and the compact preset): optimiser steps per second and samples per second (steps x batch), then inference time
-per action chunk in closed loop (bc/bc_rnn: one action; diffusion: one DDIM denoising of a chunk of
-n_action_steps actions), median over repeated calls on real observations with batch 1. The "(bf16)" rows train
-as `train.py precision=bf16` does (autocast to bfloat16; inference stays fp32); the peers run fp32, their
-default. train.py's default, precision=auto, is bf16 on CPUs with native bfloat16 (AMX / AVX512-BF16) and fp32
-elsewhere: the ratio lines name which one the default is on this host.
+per action chunk (bc/bc_rnn: one action; diffusion: one DDIM denoising of a chunk of n_action_steps actions),
+batch 1, two ways: "ms/chunk", the median of repeated first calls of an episode on real observations (the
+peer's protocol, so the two compare); "loop ms", the median over 40 chunks computed in a real rollout of the
+data's own environment, MuJoCo stepping the scene between calls as in evaluation (so caches hold what they would
+in use). The "(bf16)" rows train as `train.py precision=bf16` does (autocast to bfloat16; inference stays fp32);
+the peers run fp32, their default. train.py's default, precision=auto, is bf16 on CPUs with native bfloat16
+(AMX / AVX512-BF16) and fp32 elsewhere: the ratio lines name which one the default is on this host.
 --peers also runs, in the same run with the same shapes and thread count, robomimic 0.3.0's BC-RNN-GMM
 (bench/peers/robomimic_bc_rnn.py in bench/.venv-robomimic) and lerobot 0.4.4's DiffusionPolicy at the published
 size (bench/peers/lerobot_diffusion.py in bench/.venv-lerobot); `bash bench/setup_peers.sh` makes both venvs.
@@ -29,11 +31,15 @@ import sys
 import time
 from pathlib import Path
 
+import h5py
+import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from mgtorch.training.dataset import SequenceDataset
+from mgtorch.envs.base import ManipulationEnv
+from mgtorch.training.dataset import SequenceDataset, obs_vector
 from mgtorch.training.precision import autocast, resolve_precision
+from models.base import PolicyBase
 from models.diffusion import COMPACT
 from models.optim import make_optimizer
 from models.registry import make_config, make_policy
@@ -52,7 +58,7 @@ SETTINGS = {  # name -> (policy, overrides, batch size[, precision])
 
 
 def train_speed(name: str, overrides: dict, batch_size: int, data: Path, seconds: float,
-                precision: str = "fp32") -> dict:
+                precision: str = "fp32", loop_chunks: int = 40) -> dict:
     cfg = make_config(name, overrides)
     ds = SequenceDataset(data, seq_len=cfg.seq_len, pad_before=cfg.pad_before, pad_after=cfg.pad_after)
     policy = make_policy(name, cfg, ds.obs_dim, ds.action_dim)
@@ -90,7 +96,7 @@ def train_speed(name: str, overrides: dict, batch_size: int, data: Path, seconds
         policy.act(torch.from_numpy(obs[0])[None])
     chunk = getattr(cfg, "n_action_steps", 1)
     times = []
-    for rep in range(7 if name == "diffusion" else 50):
+    for rep in range(15 if name == "diffusion" else 50):
         policy.reset()
         with torch.no_grad():
             x = torch.from_numpy(obs[rep % len(obs)])[None]
@@ -100,7 +106,42 @@ def train_speed(name: str, overrides: dict, batch_size: int, data: Path, seconds
     params = sum(p.numel() for p in policy.parameters() if p.requires_grad)
     return {"steps_per_s": n / elapsed, "samples_per_s": n * batch_size / elapsed, "batch_size": batch_size,
             "chunk": chunk, "ms_per_chunk": 1000 * statistics.median(times), "params": params,
+            "loop_ms_per_chunk": 1000 * closed_loop_chunk_time(policy, data, ds.obs_keys, chunk, chunks=loop_chunks),
+            **({"loop_ms_eager": 1000 * closed_loop_chunk_time(policy, data, ds.obs_keys, chunk, loop_chunks,
+                                                               traced=False)} if name == "diffusion" else {}),
             "obs_dim": ds.obs_dim, "action_dim": ds.action_dim}
+
+
+def closed_loop_chunk_time(policy: PolicyBase, data: Path, obs_keys: tuple[str, ...], chunk: int,
+                           chunks: int, traced: bool = True) -> float:
+    """Median seconds of the ``policy.act`` calls that compute a new chunk, in a real rollout (batch 1) of the
+    environment ``data`` was generated in: MuJoCo steps the scene between calls, as in evaluation. A chunked
+    policy computes one on the first call of an episode and every ``chunk`` calls after it (its action queue).
+    traced=False: diffusion denoises with the eager module instead of its TorchScript trace (the default)."""
+    if hasattr(policy, "trace_inference"):
+        policy.trace_inference = traced
+    with h5py.File(data, "r") as f:
+        kwargs = json.loads(f["data"].attrs["env_args"])["env_kwargs"]
+    env = ManipulationEnv(task=kwargs["task"], variant=kwargs["variant"])
+    times: list[float] = []
+    obs, calls, seed = env.reset(seed=0), 0, 0
+    policy.reset()
+    with torch.no_grad():
+        while len(times) < chunks:
+            x = torch.from_numpy(obs_vector(obs, obs_keys))[None]
+            t = time.perf_counter()
+            action = policy.act(x)
+            if calls % chunk == 0:
+                times.append(time.perf_counter() - t)
+            calls += 1
+            obs, _, done, info = env.step(np.clip(action[0].numpy().astype(np.float64), -1.0, 1.0))
+            if done or info.get("success"):
+                seed += 1
+                obs, calls = env.reset(seed=seed), 0
+                policy.reset()
+    if hasattr(policy, "trace_inference"):
+        policy.trace_inference = True
+    return statistics.median(times)
 
 
 def robomimic_peer(obs_dim: int, action_dim: int, seconds: float, threads: int, data: Path | None = None
@@ -151,13 +192,18 @@ def main() -> None:
     print(f"bench/train.py: data {data}, {args.seconds:.0f} s per policy, torch {torch.__version__}, "
           f"{args.threads} thread(s)")
     print(f"{'policy':<30} {'params':>10} {'batch':>5} {'steps/s':>8} {'samples/s':>10} {'ms/chunk':>9} "
-          f"{'chunk':>5}")
+          f"{'loop ms':>8} {'chunk':>5}")
     rows = {}
     for label in args.only or SETTINGS:
         name, overrides, bs, *precision = SETTINGS[label]
         r = rows[label] = train_speed(name, overrides, bs, data, args.seconds, *precision)
         print(f"{label:<30} {r['params']:>10,} {bs:>5} {r['steps_per_s']:>8.2f} {r['samples_per_s']:>10.0f} "
-              f"{r['ms_per_chunk']:>9.2f} {r['chunk']:>5}", flush=True)
+              f"{r['ms_per_chunk']:>9.2f} {r['loop_ms_per_chunk']:>8.2f} {r['chunk']:>5}", flush=True)
+    for label, r in rows.items():
+        if "loop_ms_eager" in r:
+            print(f"{label}: ms per chunk in closed loop {r['loop_ms_per_chunk']:.2f} traced, {r['loop_ms_eager']:.2f} "
+                  f"eager ({r['loop_ms_eager'] / r['loop_ms_per_chunk']:.2f}x)" +
+                  (f"; goal < 10 with {args.threads} thread(s)" if label == "diffusion (compact)" else ""))
     if args.peers and "bc_rnn" in rows:
         peer = robomimic_peer(rows["bc_rnn"]["obs_dim"], rows["bc_rnn"]["action_dim"], args.seconds, args.threads)
         if peer is not None:
@@ -180,7 +226,7 @@ def main() -> None:
         peer = lerobot_peer(ours["obs_dim"], ours["action_dim"], args.seconds, args.threads)
         if peer is not None:
             print(f"{peer['peer']:<30} {peer['params']:>10,} {peer['batch_size']:>5} {peer['steps_per_s']:>8.2f} "
-                  f"{peer['steps_per_s'] * peer['batch_size']:>10.0f} {peer['ms_per_chunk']:>9.2f} {8:>5}")
+                  f"{peer['steps_per_s'] * peer['batch_size']:>10.0f} {peer['ms_per_chunk']:>9.2f} {'':>8} {8:>5}")
             bf16 = rows.get("diffusion (published, bf16)")
             print(f"ratio diffusion (published) mgtorch / lerobot steps/s: fp32 "
                   f"{ours['steps_per_s'] / peer['steps_per_s']:.2f}x" +

@@ -9,7 +9,9 @@ from step ``n_obs_steps - 1`` on, ``n_action_steps`` of them, are queued and exe
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -159,6 +161,8 @@ class DiffusionPolicy(PolicyBase):
     """Observation history + U-Net noise model + EMA copy; ``act`` pops from a queue of predicted actions."""
 
     cfg: DiffusionConfig
+    # Denoise with a TorchScript trace of the network (see _denoiser); False runs the module eagerly.
+    trace_inference: bool = True
 
     def __init__(self, cfg: DiffusionConfig, obs_dim: int, action_dim: int) -> None:
         super().__init__(cfg, obs_dim, action_dim)
@@ -186,6 +190,7 @@ class DiffusionPolicy(PolicyBase):
         self.train_scheduler, self.infer_scheduler = _schedulers(cfg)
         self._obs_history: deque[torch.Tensor] = deque(maxlen=cfg.n_obs_steps)
         self._action_queue: deque[torch.Tensor] = deque()
+        self._traces: dict[tuple, Callable[..., torch.Tensor]] = {}
 
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """``obs [B, >= n_obs_steps, obs_dim]``, ``actions [B, horizon, A]`` -> ``{"loss"}`` (noise MSE)."""
@@ -225,9 +230,41 @@ class DiffusionPolicy(PolicyBase):
         scheduler = self.infer_scheduler
         scheduler.set_timesteps(cfg.num_inference_steps)
         for t in scheduler.timesteps:
-            x = scheduler.step(net(x, t.to(x.device), cond), t, x, generator=generator).prev_sample
+            step = t.to(x.device)
+            pred = self._denoiser(net, x, step, cond)(x, step, cond)
+            x = scheduler.step(pred, t, x, generator=generator).prev_sample
         start = cfg.n_obs_steps - 1
         return x[:, start : start + cfg.n_action_steps]
+
+    def _denoiser(self, net: torch.nn.Module, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor
+                  ) -> Callable[..., torch.Tensor]:
+        """``net``, or a TorchScript trace of it for inputs shaped like these (traced on first use, 0.1-0.2 s).
+
+        A trace runs the same kernels on the same parameters (it holds ``net``'s tensors, not copies, so
+        training and loading reach it), without Python between them: at batch 1 on one CPU core the compact
+        U-Net's forward takes 2.6-2.8 ms traced against 3.8-4.2 ms eagerly, the published one 41 against 45 ms,
+        with outputs bit-equal (tests/test_models.py). The batch size is part of the key, so a rollout batch
+        and its last, smaller one get a trace each; the tracer's warnings (Python checks it records as
+        constants, e.g. GroupNorm's input validation) are silenced. Under autocast it runs eagerly.
+
+        Why TorchScript, deprecated since torch 2.14: it is the one way measured here that removes the per-op
+        Python cost. ``torch.compile`` (inductor) gained nothing at batch 1 (13.8 ms per chunk against 12.5-14.1
+        eagerly, after 43 s compiling); ``torch.export``'s module ran at 1.1x eager's time; an eager forward
+        calling the ops directly, without modules, 0.85x (the trace 0.7x). If tracing fails it runs eagerly.
+        """
+        if not self.trace_inference or torch.is_autocast_enabled(x.device.type):
+            return net
+        key = (id(net), tuple(x.shape), tuple(cond.shape), x.dtype, x.device)
+        if key not in self._traces:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", torch.jit.TracerWarning)
+                warnings.simplefilter("ignore", FutureWarning)  # torch 2.14 marks torch.jit deprecated
+                try:
+                    self._traces[key] = torch.jit.trace(net, (x, t, cond), check_trace=False)
+                except (RuntimeError, AttributeError) as err:  # a torch that no longer traces: run it eagerly
+                    warnings.warn(f"diffusion inference runs eagerly: torch.jit.trace failed ({err})", stacklevel=2)
+                    self._traces[key] = net
+        return self._traces[key]
 
     @torch.no_grad()
     def predict_action_chunk(self, obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:

@@ -328,3 +328,40 @@ def test_diffusion_conf_preset_is_the_compact_preset() -> None:
     assert overrides == COMPACT
     compact = dataclasses.asdict(DiffusionConfig.compact())
     assert dataclasses.asdict(make_config("diffusion", conf["overrides"])) == compact
+
+
+def test_traced_diffusion_inference_equals_eager() -> None:
+    """DiffusionPolicy denoises with a TorchScript trace of its network (models.diffusion._denoiser). Chunks must
+    equal the eager module's bit for bit: at two batch sizes (one trace each), at every DDIM step (the timestep
+    is an input of the trace, not a constant), after the weights change under the trace (optimiser steps, EMA
+    updates, a state_dict load) and with EMA off (the raw network)."""
+    torch.manual_seed(0)
+    obs, actions = _episodes()
+
+    def chunks(policy, traced: bool) -> list[torch.Tensor]:
+        policy.trace_inference = traced
+        policy.eval()
+        out = []
+        for batch in (1, 5):
+            history = policy.obs_normalizer.normalize(obs[:batch, : policy.cfg.n_obs_steps])
+            out.append(policy.sample_chunk(history, torch.Generator().manual_seed(7)))
+        return out
+
+    for use_ema in (True, False):
+        policy = make_policy("diffusion", {**FAST["diffusion"], "use_ema": use_ema}, OBS_DIM, ACTION_DIM)
+        _fit(policy, obs, actions, 3)
+        first = chunks(policy, traced=True)
+        assert len(policy._traces) == 2  # one per batch size
+        for a, b in zip(first, chunks(policy, traced=False), strict=True):
+            assert torch.equal(a, b)
+        _fit(policy, obs, actions, 3)  # the weights change under the existing traces
+        later = chunks(policy, traced=True)
+        assert len(policy._traces) == 2 and not torch.equal(later[0], first[0])
+        for a, b in zip(later, chunks(policy, traced=False), strict=True):
+            assert torch.equal(a, b)
+        other = make_policy("diffusion", {**FAST["diffusion"], "use_ema": use_ema}, OBS_DIM, ACTION_DIM)
+        other.fit_normalizers(obs, actions)
+        chunks(other, traced=True)  # traced with its initial weights, then loaded
+        other.load_state_dict(policy.state_dict())
+        for a, b in zip(chunks(other, traced=True), later, strict=True):
+            assert torch.equal(a, b)
