@@ -23,6 +23,18 @@ def find_json(roots: list[Path], name: str, hint: str) -> list[tuple[Path, dict]
     return found
 
 
+def setting_text(value: object) -> str:
+    """A setting's value as a report prints it, in the spelling a Hydra override takes: ``true``/``false``,
+    ``null``, a sequence comma-joined (``256,512,1024``)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    if isinstance(value, list | tuple):
+        return ",".join(setting_text(v) for v in value)
+    return str(value)
+
+
 def differing_fields(settings: list[dict[str, str]], missing: str | None = None) -> list[str]:
     """The fields whose values differ among ``settings``, sorted. A field some settings lack is skipped when
     ``missing`` is None (it is unknown there), else it counts as the value ``missing`` there."""

@@ -306,5 +306,5 @@ def test_report_names_the_settings_that_differ(baseline: Path, tmp_path: Path) -
             cfg["datagen"]["object_symmetry"] = value
         (run / "config.yaml").write_text(yaml.safe_dump(cfg))
     settings = {Path(r["path"]).name: r["setting"] for r in collect([tmp_path])}
-    assert settings == {"on": "object_symmetry=True", "off": "object_symmetry=False", "old": "object_symmetry=-"}
+    assert settings == {"on": "object_symmetry=true", "off": "object_symmetry=false", "old": "object_symmetry=-"}
     assert [r["setting"] for r in collect([baseline])] == [""]  # a lone run names nothing

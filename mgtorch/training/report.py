@@ -18,7 +18,15 @@ import json
 import statistics
 from pathlib import Path
 
-from mgtorch.reporting import differing_fields, find_json, grouped_bars, markdown_table, report_main, write_tables
+from mgtorch.reporting import (
+    differing_fields,
+    find_json,
+    grouped_bars,
+    markdown_table,
+    report_main,
+    setting_text,
+    write_tables,
+)
 
 KEYS = ("task", "variant", "policy", "adapt")
 SETTING = ("data", "steps", "batch_size", "precision")  # with the policy config: equal within a row
@@ -42,14 +50,11 @@ def _mean_std(values: list[float | None]) -> tuple[float | str, float | str]:
 
 def _setting(run: dict) -> dict[str, str]:
     """The run's setting as strings: steps, batch size, precision and every policy config field."""
-    def text(v: object) -> str:
-        return ",".join(str(x) for x in v) if isinstance(v, list | tuple) else str(v)
-
     config = run.get("policy_config") or {}
     data = Path(str(run.get("data", "")))
-    setting = {k: text(run.get(k, "")) for k in SETTING}
+    setting = {k: setting_text(run.get(k, "")) for k in SETTING}
     setting["data"] = data.parent.name if data.name == "demo.hdf5" else data.name  # the dataset's folder
-    return {**setting, **{k: text(v) for k, v in sorted(config.items())}}
+    return {**setting, **{k: setting_text(v) for k, v in sorted(config.items())}}
 
 
 def _differences(settings: list[dict[str, str]]) -> list[str]:
