@@ -101,17 +101,19 @@ def test_cli_trains_and_evaluates(demo_file: Path, tmp_path: Path) -> None:
         assert load_policy(out / ckpt)[1]["extra"]["task"] == trained_on
 
     def evaluate(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([*base, "mode=eval", f"ckpt={out / 'best.pt'}", "eval_episodes=1", "eval_horizon=10",
-                               *args], cwd=REPO, capture_output=True, text=True, timeout=120)
+        return subprocess.run([*base, "mode=eval", f"ckpt={out / 'best.pt'}", "eval_episodes=1", *args], cwd=REPO,
+                              capture_output=True, text=True, timeout=120)
 
-    ev = evaluate()  # no task on the command line: the checkpoint's own (default task.perturb is none)
+    ev = evaluate()  # no task or horizon on the command line: the checkpoint's own (defaults: none, the task's)
     assert ev.returncode == 0, ev.stderr
     result = json.loads(ev.stdout.strip().splitlines()[-1])
     assert 0.0 <= result["success_rate"] <= 1.0
-    assert (result["task"], result["variant"], result["perturb"]) == ("stack", "D0", "dynamic")
-    ev = evaluate("task.perturb=none")  # a field set on the command line wins
+    assert (result["task"], result["variant"], result["perturb"], result["eval_horizon"]) == (
+        "stack", "D0", "dynamic", 10)
+    ev = evaluate("task.perturb=none", "eval_horizon=7")  # fields set on the command line win
     assert ev.returncode == 0, ev.stderr
-    assert json.loads(ev.stdout.strip().splitlines()[-1])["perturb"] == "none"
+    result = json.loads(ev.stdout.strip().splitlines()[-1])
+    assert (result["perturb"], result["eval_horizon"]) == ("none", 7)
     ev = evaluate("task=square")  # another task: Square's observations do not fit a Stack policy
     assert ev.returncode == 2 and "takes 32-dim observations but square D0 gives 29-dim" in ev.stderr, ev.stderr
     bad = subprocess.run([*base, "+nonsense=1"], cwd=REPO, capture_output=True, text=True, timeout=120)
@@ -128,6 +130,16 @@ def test_checkpoint_task_takes_the_recorded_task_unless_the_command_line_sets_it
     assert checkpoint_task(cfg, meta, {"task.variant", "steps"}) == TaskConfig("square", "D2", "dynamic")
     assert checkpoint_task(cfg, meta, {"task"}) == cfg.task  # task=... names the whole task
     assert checkpoint_task(cfg, {"extra": {"step": 3}}) == cfg.task  # a checkpoint from before tasks were recorded
+
+
+def test_checkpoint_horizon_takes_the_recorded_horizon_unless_the_command_line_sets_it() -> None:
+    from mgtorch.training.trainer import checkpoint_horizon
+
+    cfg = TrainConfig(eval_horizon=50)
+    assert checkpoint_horizon(cfg, {"extra": {"eval_horizon": 120}}) == 120
+    assert checkpoint_horizon(cfg, {"extra": {"eval_horizon": 0}}) == 0  # scored at the task's own horizon
+    assert checkpoint_horizon(cfg, {"extra": {"eval_horizon": 120}}, {"eval_horizon"}) == 50
+    assert checkpoint_horizon(cfg, {"extra": {"step": 3}}) == 50  # from before horizons were recorded
 
 
 # --- resume, wandb --------------------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from mgtorch.adapt.base import adapter_names
 from mgtorch.datagen.config import TaskConfig
+from mgtorch.envs.registry import get_task
 from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.training.dataset import SequenceDataset
 from mgtorch.training.evaluation import evaluate, validation_loss, validation_windows
@@ -198,7 +199,8 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
     log = MetricLog(metrics_path, resume=resuming, wandb_run=wandb_run)
     start, elapsed_before, first_step = time.time(), progress.elapsed_s, progress.step
 
-    trained_on = {"task": dataclasses.asdict(cfg.task)}  # so that mode=eval rolls a checkpoint out where it belongs
+    # so that mode=eval rolls a checkpoint out where, and for as long as, it was scored
+    trained_on = {"task": dataclasses.asdict(cfg.task), "eval_horizon": cfg.eval_horizon}
 
     def save_last() -> None:
         progress.elapsed_s = elapsed_before + time.time() - start
@@ -290,16 +292,25 @@ def checkpoint_task(cfg: TrainConfig, meta: dict[str, Any], explicit: Collection
     return TaskConfig(**{**ours, **known, **{k: ours[k] for k in ours if f"task.{k}" in explicit}})
 
 
+def checkpoint_horizon(cfg: TrainConfig, meta: dict[str, Any], explicit: Collection[str] = ()) -> int:
+    """The rollout horizon for ``mode=eval``: the one the checkpoint was scored with (0: its task's), unless
+    ``eval_horizon=`` is on the command line or the checkpoint predates recording it."""
+    recorded = meta.get("extra", {}).get("eval_horizon")
+    return cfg.eval_horizon if "eval_horizon" in explicit or not isinstance(recorded, int) else recorded
+
+
 def evaluate_checkpoint(cfg: TrainConfig, explicit: Collection[str] = ()) -> dict[str, Any]:
-    """Roll ``cfg.ckpt`` out alone, in :func:`checkpoint_task`'s task."""
+    """Roll ``cfg.ckpt`` out alone, in :func:`checkpoint_task`'s task for :func:`checkpoint_horizon` steps."""
     policy, meta = load_policy(cfg.ckpt)
     task = checkpoint_task(cfg, meta, explicit)
+    horizon = checkpoint_horizon(cfg, meta, explicit) or get_task(task.name, task.variant).horizon
     video_dir = Path(cfg.out) / "videos" if cfg.out else Path(cfg.ckpt).parent / "videos"
-    rate = evaluate(policy, task.name, task.variant, max(1, cfg.eval_episodes), cfg.eval_horizon,
+    rate = evaluate(policy, task.name, task.variant, max(1, cfg.eval_episodes), horizon,
                     seed=10_000 + cfg.seed, perturb=task.perturb, videos=cfg.videos, video_dir=video_dir,
                     video_tag=f"{Path(cfg.ckpt).stem}_", progress=cfg.progress)
     result = {"ckpt": cfg.ckpt, "policy": meta["name"], "task": task.name, "variant": task.variant,
-              "perturb": task.perturb, "episodes": max(1, cfg.eval_episodes), "success_rate": rate}
+              "perturb": task.perturb, "episodes": max(1, cfg.eval_episodes), "eval_horizon": horizon,
+              "success_rate": rate}
     if cfg.videos and video_dir.is_dir():
         result["videos"] = str(video_dir)
     return result
