@@ -31,9 +31,9 @@ BETA_SCHEDULES = ("squaredcos_cap_v2", "linear", "scaled_linear")
 COMPACT: dict[str, Any] = {
     # Two levels, wide, and few DDIM steps: on Stack D0 at 2000 steps x 256 (bf16, 50 rollouts per seed) this
     # reached 60.0 ± 12.3% over 5 seeds where (64, 128) with 4 DDIM steps reached 28.7 ± 8.3% and the published
-    # (256, 512, 1024) with 10 steps 68.0 ± 8.5%; one chunk costs 7-12 ms on one CPU core, about what (64, 128)
-    # with 4 steps costs (0.7-1.2x of it in the same runs), against ~470 ms (README, results). A third level (256
-    # channels) tripled the per-call cost on CPU.
+    # (256, 512, 1024) with 10 steps 68.0 ± 8.5%. One chunk costs 6-9 ms on one CPU core in a closed-loop rollout
+    # (traced, see DiffusionPolicy._denoiser; eagerly 1.5x that, about what (64, 128) with 4 steps costs), against
+    # ~420 ms for the published size (README, results). A third level (256 channels) tripled the per-call cost.
     "down_dims": (128, 256),
     "diffusion_step_embed_dim": 64,
     "num_inference_steps": 2,
