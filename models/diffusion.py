@@ -192,6 +192,11 @@ class DiffusionPolicy(PolicyBase):
         self._action_queue: deque[torch.Tensor] = deque()
         self._traces: dict[tuple, Callable[..., torch.Tensor]] = {}
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickling (``torch.save(policy)``) leaves the traces out: TorchScript modules do not pickle, and they
+        are rebuilt on first use."""
+        return {**super().__getstate__(), "_traces": {}}
+
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """``obs [B, >= n_obs_steps, obs_dim]``, ``actions [B, horizon, A]`` -> ``{"loss"}`` (noise MSE)."""
         obs, actions = self._normalized_batch(batch)

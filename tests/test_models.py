@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
 
 import pytest
@@ -365,3 +366,10 @@ def test_traced_diffusion_inference_equals_eager() -> None:
         other.load_state_dict(policy.state_dict())
         for a, b in zip(chunks(other, traced=True), later, strict=True):
             assert torch.equal(a, b)
+    buffer = io.BytesIO()  # the whole policy pickles with its traces left out, and they come back on first use
+    torch.save(policy, buffer)
+    buffer.seek(0)
+    copy = torch.load(buffer, weights_only=False)
+    assert copy._traces == {}
+    for a, b in zip(chunks(copy, traced=True), chunks(policy, traced=True), strict=True):
+        assert torch.equal(a, b)
