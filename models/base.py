@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import torch
 from torch import nn
@@ -90,6 +90,10 @@ class PolicyConfig:
 
     Concrete configs add their network sizes and set ``seq_len`` / ``n_obs_steps`` (fields or properties).
     """
+
+    # Fields that change only how a trained policy acts, not its network or training: a checkpoint may be
+    # evaluated with other values (PolicyBase.set_inference, `train.py mode=eval ++policy.overrides.<field>=`).
+    INFERENCE_FIELDS: ClassVar[tuple[str, ...]] = ()
 
     lr: float = 1e-4
     optimizer: str = "adam"
@@ -167,6 +171,21 @@ class PolicyBase(nn.Module, ABC):
 
     def after_optimizer_step(self) -> None:
         """Called by the trainer after every ``optimizer.step()``; e.g. updates EMA weights."""
+
+    def set_inference(self, changes: dict[str, Any]) -> None:
+        """Act with other values of the config's ``INFERENCE_FIELDS`` (validated as the config validates them);
+        any other field raises :class:`ConfigError`, since the trained weights fix it."""
+        allowed = type(self.cfg).INFERENCE_FIELDS
+        fixed = sorted(set(changes) - set(allowed))
+        if fixed:
+            raise ConfigError(f"{type(self.cfg).__name__} field(s) {fixed} are fixed by the trained checkpoint; "
+                              f"evaluation can change only {list(allowed)}")
+        self.cfg = dataclasses.replace(self.cfg, **changes)
+        self._inference_changed()
+        self.reset()
+
+    def _inference_changed(self) -> None:
+        """Called after :meth:`set_inference` replaced ``self.cfg``; rebuild what depends on those fields."""
 
     # --- shared helpers ------------------------------------------------------------------------------
     def fit_normalizers(self, obs: torch.Tensor, actions: torch.Tensor) -> None:

@@ -12,7 +12,7 @@ import dataclasses
 import warnings
 from collections import deque
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 import torch.nn.functional as F
@@ -46,6 +46,8 @@ COMPACT: dict[str, Any] = {
 @dataclasses.dataclass
 class DiffusionConfig(PolicyConfig):
     """Diffusion Policy low-dim defaults (diffusion_policy ``lowdim`` CNN configs)."""
+
+    INFERENCE_FIELDS: ClassVar[tuple[str, ...]] = ("num_inference_steps", "inference_scheduler", "n_action_steps")
 
     horizon: int = 16
     n_obs_steps: int = 2
@@ -196,6 +198,9 @@ class DiffusionPolicy(PolicyBase):
         """Pickling (``torch.save(policy)``) leaves the traces out: TorchScript modules do not pickle, and they
         are rebuilt on first use."""
         return {**super().__getstate__(), "_traces": {}}
+
+    def _inference_changed(self) -> None:
+        self.train_scheduler, self.infer_scheduler = _schedulers(self.cfg)
 
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """``obs [B, >= n_obs_steps, obs_dim]``, ``actions [B, horizon, A]`` -> ``{"loss"}`` (noise MSE)."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from typing import ClassVar
 
 import torch
 import torch.nn.functional as F
@@ -59,6 +60,8 @@ def make_head(kind: str, in_dim: int, action_dim: int, num_modes: int, min_std: 
 @dataclasses.dataclass
 class HeadConfig(PolicyConfig):
     """The action-head fields the BC configs share: ``head`` and, for a GMM head, its modes and evaluation."""
+
+    INFERENCE_FIELDS: ClassVar[tuple[str, ...]] = ("gmm_eval_mode",)
 
     head: str = "gmm"
     gmm_num_modes: int = 5

@@ -373,3 +373,28 @@ def test_traced_diffusion_inference_equals_eager() -> None:
     assert copy._traces == {}
     for a, b in zip(chunks(copy, traced=True), chunks(policy, traced=True), strict=True):
         assert torch.equal(a, b)
+
+
+def test_set_inference_changes_only_inference_fields() -> None:
+    """A trained policy can act with other inference settings (DDIM steps, executed chunk length, GMM sampling);
+    fields the weights fix are refused with the list of those that may change."""
+    obs, actions = _episodes()
+    policy = make_policy("diffusion", FAST["diffusion"], OBS_DIM, ACTION_DIM)
+    policy.fit_normalizers(obs, actions)
+    policy.eval()
+    policy.set_inference({"num_inference_steps": 3, "n_action_steps": 2})
+    assert policy.cfg.num_inference_steps == 3 and policy.cfg.down_dims == tuple(FAST["diffusion"]["down_dims"])
+    history = policy.obs_normalizer.normalize(obs[:2, :2])
+    assert policy.sample_chunk(history).shape == (2, 2, ACTION_DIM)
+    assert len(policy.infer_scheduler.timesteps) == 3
+    policy.set_inference({"inference_scheduler": "ddpm", "num_inference_steps": 100})
+    assert type(policy.infer_scheduler).__name__ == "DDPMScheduler"
+    with pytest.raises(ConfigError, match=r"\['down_dims'\] are fixed by the trained checkpoint.*num_inference_steps"):
+        policy.set_inference({"down_dims": (8, 16), "num_inference_steps": 2})
+    with pytest.raises(ConfigError, match="n_action_steps"):  # validated as the config validates it
+        policy.set_inference({"n_action_steps": 50})
+    rnn = make_policy("bc_rnn", FAST["bc_rnn"], OBS_DIM, ACTION_DIM)
+    rnn.set_inference({"gmm_eval_mode": "sample"})
+    assert rnn.cfg.gmm_eval_mode == "sample"
+    with pytest.raises(ConfigError, match="rnn_hidden_dim"):
+        rnn.set_inference({"rnn_hidden_dim": 8})

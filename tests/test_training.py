@@ -114,6 +114,11 @@ def test_cli_trains_and_evaluates(demo_file: Path, tmp_path: Path) -> None:
     assert ev.returncode == 0, ev.stderr
     result = json.loads(ev.stdout.strip().splitlines()[-1])
     assert (result["perturb"], result["eval_horizon"]) == ("none", 7)
+    ev = evaluate("++policy.overrides.gmm_eval_mode=sample")  # an inference setting the checkpoint did not use
+    assert ev.returncode == 0, ev.stderr
+    assert json.loads(ev.stdout.strip().splitlines()[-1])["inference"] == {"gmm_eval_mode": "sample"}
+    ev = evaluate("++policy.overrides.hidden_dims=[8]")  # the network's shape is the checkpoint's
+    assert ev.returncode == 2 and "are fixed by the trained checkpoint" in ev.stderr, ev.stderr
     ev = evaluate("task=square")  # another task: Square's observations do not fit a Stack policy
     assert ev.returncode == 2 and "takes 32-dim observations but square D0 gives 29-dim" in ev.stderr, ev.stderr
     bad = subprocess.run([*base, "+nonsense=1"], cwd=REPO, capture_output=True, text=True, timeout=120)

@@ -300,8 +300,13 @@ def checkpoint_horizon(cfg: TrainConfig, meta: dict[str, Any], explicit: Collect
 
 
 def evaluate_checkpoint(cfg: TrainConfig, explicit: Collection[str] = ()) -> dict[str, Any]:
-    """Roll ``cfg.ckpt`` out alone, in :func:`checkpoint_task`'s task for :func:`checkpoint_horizon` steps."""
+    """Roll ``cfg.ckpt`` out alone, in :func:`checkpoint_task`'s task for :func:`checkpoint_horizon` steps, with the
+    policy config fields the command line sets (``++policy.overrides.<field>=``, inference fields only)."""
     policy, meta = load_policy(cfg.ckpt)
+    # ++policy.overrides.<field>= on the command line: act with another inference setting (e.g. DDIM steps)
+    inference = {k: v for k, v in cfg.policy.overrides.items() if f"policy.overrides.{k}" in explicit}
+    if inference:
+        policy.set_inference(inference)
     task = checkpoint_task(cfg, meta, explicit)
     horizon = checkpoint_horizon(cfg, meta, explicit) or get_task(task.name, task.variant).horizon
     video_dir = Path(cfg.out) / "videos" if cfg.out else Path(cfg.ckpt).parent / "videos"
@@ -310,7 +315,7 @@ def evaluate_checkpoint(cfg: TrainConfig, explicit: Collection[str] = ()) -> dic
                     video_tag=f"{Path(cfg.ckpt).stem}_", progress=cfg.progress)
     result = {"ckpt": cfg.ckpt, "policy": meta["name"], "task": task.name, "variant": task.variant,
               "perturb": task.perturb, "episodes": max(1, cfg.eval_episodes), "eval_horizon": horizon,
-              "success_rate": rate}
+              **({"inference": inference} if inference else {}), "success_rate": rate}
     if cfg.videos and video_dir.is_dir():
         result["videos"] = str(video_dir)
     return result
