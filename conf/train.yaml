@@ -4,7 +4,9 @@
 #                 [eval_episodes=N] [eval_horizon=N] [seed=N] [out=DIR] [resume=true] [ckpt_every=N]
 #                 [log_every=N] [wandb=disabled|offline|online] [precision=auto|fp32|bf16] [videos=N] [progress=false]
 # python train.py -m seed=0,1,2 ...   then   python -m mgtorch.training.report data/runs
-# python train.py mode=eval ckpt=FILE [task.variant=...] [eval_episodes=N] [videos=N]   (in the checkpoint's own task)
+# python train.py mode=eval ckpt=FILE [task.variant=...] [eval_episodes=N] [eval_horizon=N] [videos=N]
+#                 [++policy.overrides.num_inference_steps=N ...]   (the checkpoint's own task and horizon;
+#                 overrides: its inference fields only)
 # Schema: mgtorch/training/trainer.py (TrainConfig); unknown keys and bad values fail at start-up.
 defaults:
   - train_schema
