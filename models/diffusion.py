@@ -30,10 +30,11 @@ BETA_SCHEDULES = ("squaredcos_cap_v2", "linear", "scaled_linear")
 # Published low-dim sizes are the field defaults; this preset is for CPU rollouts (see the models report).
 COMPACT: dict[str, Any] = {
     # Two levels, wide, and few DDIM steps: on Stack D0 at 2000 steps x 256 (bf16, 50 rollouts per seed) this
-    # reached 60.0 ± 12.3% over 5 seeds where (64, 128) with 4 DDIM steps reached 28.7 ± 8.3% and the published
-    # (256, 512, 1024) with 10 steps 68.0 ± 8.5%. One chunk costs 6-9 ms on one CPU core in a closed-loop rollout
-    # (traced, see DiffusionPolicy._denoiser; eagerly 1.5x that, about what (64, 128) with 4 steps costs), against
-    # ~420 ms for the published size (README, results). A third level (256 channels) tripled the per-call cost.
+    # reached 56.6 ± 11.7% over 7 seeds where (64, 128) with 4 DDIM steps reached 28.7 ± 8.3% and the published
+    # (256, 512, 1024) with 10 steps 70.7 ± 7.6% (3 seeds); with 4000 steps, still under half the published run's
+    # CPU time, 71.3 ± 13.0%. One chunk costs 6-11 ms on one CPU core (traced, see DiffusionPolicy._denoiser;
+    # eagerly 1.5x that), against ~450 ms for the published size (README, results). A third level (256 channels)
+    # tripled the per-call cost.
     "down_dims": (128, 256),
     "diffusion_step_embed_dim": 64,
     "num_inference_steps": 2,
