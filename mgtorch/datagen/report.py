@@ -15,15 +15,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from mgtorch.reporting import (
-    differing_fields,
-    find_json,
-    grouped_bars,
-    markdown_table,
-    report_main,
-    setting_text,
-    write_tables,
-)
+from mgtorch import reporting
+from mgtorch.reporting import differing_fields, find_json, grouped_bars, markdown_table, report_main, write_tables
 
 COLUMNS = ("task", "variant", "adapt", "perturb", "setting", "num_attempts", "num_success", "success_rate",
            "num_problematic", "subtask_failures", "demos_per_min")
@@ -41,7 +34,7 @@ def _setting(folder: Path) -> dict[str, str]:
     flat = {f"adapt.{k}": v for k, v in cfg.get("adapt", {}).items() if k != "name"}
     flat.update(cfg.get("datagen", {}))
     flat.update({k: cfg[k] for k in ("source", "num_source_demos") if k in cfg})
-    return {k: setting_text(v) for k, v in flat.items()}
+    return {k: reporting.setting_text(v) for k, v in flat.items()}
 
 
 def _label_settings(rows: list[dict], settings: list[dict[str, str]]) -> None:

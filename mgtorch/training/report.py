@@ -18,15 +18,8 @@ import json
 import statistics
 from pathlib import Path
 
-from mgtorch.reporting import (
-    differing_fields,
-    find_json,
-    grouped_bars,
-    markdown_table,
-    report_main,
-    setting_text,
-    write_tables,
-)
+from mgtorch import reporting
+from mgtorch.reporting import differing_fields, find_json, grouped_bars, markdown_table, report_main, write_tables
 
 KEYS = ("task", "variant", "policy", "adapt")
 SETTING = ("data", "steps", "batch_size", "precision")  # with the policy config: equal within a row
@@ -52,9 +45,9 @@ def _setting(run: dict) -> dict[str, str]:
     """The run's setting as strings: steps, batch size, precision and every policy config field."""
     config = run.get("policy_config") or {}
     data = Path(str(run.get("data", "")))
-    setting = {k: setting_text(run.get(k, "")) for k in SETTING}
+    setting = {k: reporting.setting_text(run.get(k, "")) for k in SETTING}
     setting["data"] = data.parent.name if data.name == "demo.hdf5" else data.name  # the dataset's folder
-    return {**setting, **{k: setting_text(v) for k, v in sorted(config.items())}}
+    return {**setting, **{k: reporting.setting_text(v) for k, v in sorted(config.items())}}
 
 
 def _differences(settings: list[dict[str, str]]) -> list[str]:
