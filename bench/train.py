@@ -32,11 +32,11 @@ import time
 from pathlib import Path
 
 import h5py
-import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
 from mgtorch.envs.base import ManipulationEnv
+from mgtorch.training.actions import step_env
 from mgtorch.training.dataset import SequenceDataset, obs_vector
 from mgtorch.training.precision import autocast, resolve_precision
 from models.base import PolicyBase
@@ -134,7 +134,7 @@ def closed_loop_chunk_time(policy: PolicyBase, data: Path, obs_keys: tuple[str, 
             if calls % chunk == 0:
                 times.append(time.perf_counter() - t)
             calls += 1
-            obs, _, done, info = env.step(np.clip(action[0].numpy().astype(np.float64), -1.0, 1.0))
+            obs, _, done, info = step_env(env, action[0].numpy(), policy.cfg.action_space)
             if done or info.get("success"):
                 seed += 1
                 obs, calls = env.reset(seed=seed), 0

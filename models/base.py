@@ -38,6 +38,8 @@ OPTIMIZERS = ("adam", "adamw")
 LR_SCHEDULES = ("constant", "cosine")
 # Heads are tanh-bounded, so the action normaliser must map the data into [-1, 1] (or leave it there).
 ACTION_NORM_MODES = ("min_max", "identity")
+# what the actions are (mgtorch/training/actions.py): the dataset's delta actions, or absolute controller targets
+ACTION_SPACES = ("delta", "absolute")
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -103,6 +105,7 @@ class PolicyConfig:
     lr_warmup_steps: int = 0
     obs_norm: str = "mean_std"
     action_norm: str = "min_max"
+    action_space: str = "delta"  # delta | absolute (controller target poses; mgtorch/training/actions.py)
 
     def __post_init__(self) -> None:
         check_float(self, "lr", 0.0, 1.0, low_open=True)
@@ -115,6 +118,7 @@ class PolicyConfig:
         check_int(self, "lr_warmup_steps", low=0)
         check_choice(self, "obs_norm", NORM_MODES)
         check_choice(self, "action_norm", ACTION_NORM_MODES)
+        check_choice(self, "action_space", ACTION_SPACES)
 
     # Window defaults (robomimic SequenceDataset: no frame stacking, sequences padded at the end).
     @property

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import h5py
 import numpy as np
 import pytest
 import torch
 
+from mgtorch.envs.base import ManipulationEnv
 from mgtorch.errors import ConfigError
+from mgtorch.training.actions import step_env
 from mgtorch.training.dataset import SequenceDataset
 from mgtorch.training.evaluation import evaluate, rollout_successes
 from models.registry import make_policy
@@ -26,9 +29,10 @@ def test_evaluate_returns_a_rate(demo_file: Path) -> None:
 class _Replay(torch.nn.Module):
     """Replays recorded demos open loop, one per batch row: episode k of an evaluation gets demo k's actions."""
 
-    def __init__(self, actions: list[np.ndarray], batch: int, obs_dim: int) -> None:
+    def __init__(self, actions: list[np.ndarray], batch: int, obs_dim: int, action_space: str = "delta") -> None:
         super().__init__()
         self.actions, self.batch, self.obs_dim, self.resets, self.seen = actions, batch, obs_dim, -1, []
+        self.cfg = SimpleNamespace(action_space=action_space)
 
     def reset(self) -> None:
         self.resets += 1
@@ -71,3 +75,30 @@ def test_batched_rollouts_are_the_sequential_ones(demo_file: Path) -> None:
         evaluate(_Replay(actions, 1, obs_dim), "stack", "D0", 3, batch=0)
     with pytest.raises(ConfigError, match=f"takes {obs_dim + 1}-dim observations but stack D0 gives {obs_dim}-dim"):
         evaluate(_Replay(actions, 1, obs_dim + 1), "stack", "D0", 1)
+
+
+def test_absolute_actions_replay_the_demos(demo_file: Path) -> None:
+    """The absolute actions (each step's controller target, datagen_info/target_pose) of the scripted demos, rolled
+    out through the evaluation's stepping (target -> delta from the measured pose), reach success like the demos'
+    own delta actions, and retrace the recorded end-effector path to float32 rounding."""
+    ds = SequenceDataset(demo_file, seq_len=1, split="all", action_space="absolute")
+    assert ds.action_dim == 10
+    lengths = [len(a) for a in ds.actions]
+    policy = _Replay(ds.actions, 3, ds.obs_dim, action_space="absolute")
+    assert rollout_successes(policy, "stack", "D0", 3, horizon=max(lengths) + 20, seed=0, batch=3) == [True] * 3
+    recorded = SequenceDataset(demo_file, seq_len=1, split="all").obs
+    for row, n in enumerate(lengths):  # the observations the policy was handed, against the recorded ones
+        seen = torch.stack([c[row] for c in policy.seen[-1][:n]]).numpy()
+        assert np.abs(seen - recorded[row]).max() < 1e-5
+    # a target the policy moves half a metre away is clipped to the controller's per-step range, as recorded
+    # actions are: one step of such a target moves the hand no further than a full-scale delta action does
+    env = ManipulationEnv(task="stack", variant="D0")
+    env.reset(seed=0)
+    p0, R0 = env.controller.eef_pose(env.data)
+    far = np.concatenate([p0 + [0.5, 0.0, 0.0], R0[:, 0], R0[:, 1], [-1.0]])
+    step_env(env, far, "absolute")
+    moved = env.controller.eef_pose(env.data)[0][0] - p0[0]
+    env.reset(seed=0)
+    env.step(np.array([1.0, 0, 0, 0, 0, 0, -1.0]))
+    assert moved == pytest.approx(env.controller.eef_pose(env.data)[0][0] - p0[0], abs=1e-9)
+    assert 0.0 < moved <= env.controller.cfg.max_dpos

@@ -368,3 +368,24 @@ def test_gradients_finite_at_identity_and_zero() -> None:
     flip = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64)).requires_grad_(True)
     g.matrix_to_axis_angle(flip).sum().backward()
     assert torch.isfinite(flip.grad).all()
+
+
+def test_rot6d_round_trip_and_gram_schmidt() -> None:
+    R = rand_rot(200)
+    d6 = g.matrix_to_rot6d(R)
+    assert d6.shape == (200, 6)
+    assert torch.equal(d6[:, :3], R[:, :, 0]) and torch.equal(d6[:, 3:], R[:, :, 1])
+    assert torch.allclose(g.rot6d_to_matrix(d6), R, atol=1e-12)
+    # any non-parallel pair maps to a proper rotation whose first column is along the first vector and whose
+    # second column lies in the plane of the two (Zhou et al.'s Gram-Schmidt map)
+    raw = torch.randn(200, 6, generator=_gen(3), dtype=torch.float64) * 3.0
+    M = g.rot6d_to_matrix(raw)
+    assert torch.allclose(M.transpose(-1, -2) @ M, torch.eye(3, dtype=torch.float64).expand(200, 3, 3), atol=1e-12)
+    assert torch.allclose(torch.linalg.det(M), torch.ones(200, dtype=torch.float64), atol=1e-12)
+    a, b = raw[:, :3], raw[:, 3:]
+    assert torch.allclose(M[:, :, 0], a / a.norm(dim=-1, keepdim=True), atol=1e-12)
+    normal = torch.linalg.cross(a, b)
+    assert (M[:, :, 1] * normal).sum(-1).abs().max() < 1e-9 * normal.norm(dim=-1).max()
+    assert bool(((M[:, :, 1] * b).sum(-1) > 0).all())
+    assert torch.allclose(g.rot6d_to_matrix(2.5 * raw), M, atol=1e-12)  # scale-free
+    assert torch.autograd.gradcheck(g.rot6d_to_matrix, (raw[:4].clone().requires_grad_(),))

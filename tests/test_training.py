@@ -21,7 +21,7 @@ from mgtorch.training.precision import autocast
 from mgtorch.training.state import batches_per_epoch, epoch_batches
 from mgtorch.training.trainer import DataConfig, PolicySelect, TrainConfig, train
 from models.checkpoint import load_policy
-from models.registry import POLICIES
+from models.registry import POLICIES, make_config
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = {"diffusion": {"down_dims": [32, 64], "diffusion_step_embed_dim": 32, "num_inference_steps": 2,
@@ -365,3 +365,34 @@ def test_auto_precision_follows_the_cpus_bfloat16_flags() -> None:
     expected = "bf16" if flags & {"amx_bf16", "avx512_bf16"} else "fp32"
     assert TrainConfig().precision == expected
     assert (TrainConfig(precision="fp32").precision, TrainConfig(precision="bf16").precision) == ("fp32", "bf16")
+
+
+def test_absolute_action_space_trains_on_the_controller_targets(demo_file: Path, tmp_path: Path) -> None:
+    import h5py
+
+    ds = SequenceDataset(demo_file, seq_len=16, pad_before=1, pad_after=7, split="all", action_space="absolute")
+    with h5py.File(demo_file) as f:
+        target = f["data/demo_0/datagen_info/target_pose"][:]
+        gripper = f["data/demo_0/actions"][:, 6]
+    assert ds.action_dim == 10
+    assert np.allclose(ds.actions[0][:, :3], target[:, :3, 3], atol=1e-6)
+    assert np.allclose(ds.actions[0][:, 3:9], np.concatenate([target[:, :3, 0], target[:, :3, 1]], 1), atol=1e-6)
+    assert np.array_equal(ds.actions[0][:, 9], gripper.astype(np.float32))
+    cfg = TrainConfig(policy=PolicySelect("diffusion", {**SMALL["diffusion"], "action_space": "absolute"}), steps=4,
+                      batch_size=8, eval_every=0, eval_episodes=1, eval_horizon=5, out=str(tmp_path / "abs"))
+    cfg.data.path = str(demo_file)
+    summary = train(cfg)
+    policy, meta = load_policy(summary["last"])
+    assert meta["config"]["action_space"] == "absolute"
+    policy.reset()
+    assert policy.act(torch.from_numpy(ds.obs[0][:2])).shape == (2, 10)
+    with pytest.raises(ConfigError, match=r"action_space must be one of \['delta', 'absolute'\]"):
+        make_config("bc", {"action_space": "joint"})
+    bare = tmp_path / "no_datagen_info.hdf5"  # e.g. a robomimic file recorded without datagen_info
+    bare.write_bytes(demo_file.read_bytes())
+    with h5py.File(bare, "a") as f:
+        for name in f["data"]:
+            del f["data"][name]["datagen_info"]
+    with pytest.raises(DatasetError, match="no datagen_info/target_pose.*train it with action_space=delta"):
+        SequenceDataset(bare, action_space="absolute")
+    assert SequenceDataset(bare).action_dim == 7

@@ -12,6 +12,7 @@ from torch.utils.data import Dataset
 
 from mgtorch.data.robomimic_io import list_demos, read_dataset, read_masks
 from mgtorch.errors import DatasetError
+from mgtorch.training.actions import absolute_actions, check_action_space
 
 DEFAULT_OBS_KEYS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")
 
@@ -36,8 +37,11 @@ def split_demos(path: str | os.PathLike[str], names: Sequence[str], split: str) 
 
 
 class SequenceDataset(Dataset):
-    """Windows ``{"obs": [seq_len, D], "actions": [seq_len, 7]}``; a window may hang ``pad_before`` steps
-    over the start and ``pad_after`` over the end of a demo, filled by repeating the first / last step."""
+    """Windows ``{"obs": [seq_len, D], "actions": [seq_len, A]}``; a window may hang ``pad_before`` steps
+    over the start and ``pad_after`` over the end of a demo, filled by repeating the first / last step.
+
+    ``action_space``: "delta" reads the file's actions (A = 7); "absolute" the controller targets of
+    ``datagen_info/target_pose`` with the gripper column (A = 10, :mod:`mgtorch.training.actions`)."""
 
     def __init__(
         self,
@@ -47,8 +51,10 @@ class SequenceDataset(Dataset):
         pad_before: int = 0,
         pad_after: int = 0,
         split: str = "train",
+        action_space: str = "delta",
     ) -> None:
         path = Path(path)
+        self.action_space = check_action_space(action_space)
         if not path.is_file():
             raise DatasetError(
                 f"no dataset at {path}; make one with `python generate.py task=<task>` "
@@ -73,7 +79,14 @@ class SequenceDataset(Dataset):
             T = len(ep.actions)
             obs = np.concatenate([np.asarray(ep.obs[k], dtype=np.float32).reshape(T, -1) for k in self.obs_keys], 1)
             self.obs.append(obs)
-            self.actions.append(np.asarray(ep.actions, dtype=np.float32))
+            if action_space == "absolute":
+                target = (ep.datagen_info or {}).get("target_pose")
+                if target is None:
+                    raise DatasetError(f"{path}:{name} has no datagen_info/target_pose, the controller targets that "
+                                       f"action_space=absolute trains on; train it with action_space=delta")
+                self.actions.append(absolute_actions(target, ep.actions, f"{path}:{name}"))
+            else:
+                self.actions.append(np.asarray(ep.actions, dtype=np.float32))
         if not self.obs:
             raise DatasetError(f"{path} has no demos in split {split!r}")
         self.obs_dim = int(self.obs[0].shape[1])

@@ -13,6 +13,7 @@ from tqdm import tqdm
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.errors import ConfigError
 from mgtorch.render import VideoWriter, offscreen_available
+from mgtorch.training.actions import step_env
 from mgtorch.training.dataset import DEFAULT_OBS_KEYS, SequenceDataset, obs_vector
 from mgtorch.training.precision import autocast
 from models.base import PolicyBase
@@ -61,6 +62,7 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
             videos = 0
     envs = [ManipulationEnv(task=task, variant=variant, perturb=perturb) for _ in range(min(batch, episodes))]
     horizon = horizon or envs[0].task.horizon
+    action_space = policy.cfg.action_space
     was_training = policy.training
     policy.eval()
     generator = torch.Generator().manual_seed(seed)
@@ -86,7 +88,7 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
                     continue
                 if j in writers:
                     writers[j].capture(envs[j])
-                obs[j], _, done, info = envs[j].step(np.clip(actions[j], -1.0, 1.0))
+                obs[j], _, done, info = step_env(envs[j], actions[j], action_space)
                 if info.get("success"):
                     success[j] = True
                 running[j] = not (success[j] or done)

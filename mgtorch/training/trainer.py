@@ -163,11 +163,11 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
     np.random.seed(cfg.seed)
     random.seed(cfg.seed)
     pcfg = make_config(cfg.policy.name, dict(cfg.policy.overrides))
-    dataset = SequenceDataset(cfg.data_path(), seq_len=pcfg.seq_len, pad_before=pcfg.pad_before,
-                              pad_after=pcfg.pad_after, split="train")
+    windows = {"seq_len": pcfg.seq_len, "pad_before": pcfg.pad_before, "pad_after": pcfg.pad_after,
+               "action_space": pcfg.action_space}
+    dataset = SequenceDataset(cfg.data_path(), split="train", **windows)
     try:  # held-out demos (the file's mask/valid, else the last 10%); none when the file has a single demo
-        valid = SequenceDataset(cfg.data_path(), seq_len=pcfg.seq_len, pad_before=pcfg.pad_before,
-                                pad_after=pcfg.pad_after, split="valid")
+        valid = SequenceDataset(cfg.data_path(), split="valid", **windows)
     except DatasetError:
         valid = None
     valid_batches = validation_windows(valid, cfg.batch_size) if valid is not None else []
