@@ -1,5 +1,6 @@
 # python train.py [task=stack|square] [task.variant=D0|D1|D2] [policy=bc|bc_rnn|diffusion]
 #                 [++policy.overrides.<field>=...] [data.adapt=transform|replay|dmp | data.path=FILE]
+#                 [++policy.overrides.action_space=delta|absolute]
 #                 [steps=N] [batch_size=N] [eval_every=N]
 #                 [eval_episodes=N] [eval_horizon=N] [seed=N] [out=DIR] [resume=true] [ckpt_every=N]
 #                 [log_every=N] [wandb=disabled|offline|online] [precision=auto|fp32|bf16] [videos=N] [progress=false]
