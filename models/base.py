@@ -119,6 +119,9 @@ class PolicyConfig:
         check_choice(self, "obs_norm", NORM_MODES)
         check_choice(self, "action_norm", ACTION_NORM_MODES)
         check_choice(self, "action_space", ACTION_SPACES)
+        if self.action_space == "absolute" and self.action_norm == "identity":
+            _fail(self, "action_norm", "must be min_max with action_space=absolute (target positions and rotations "
+                                       "are not in [-1, 1])")
 
     # Window defaults (robomimic SequenceDataset: no frame stacking, sequences padded at the end).
     @property

@@ -388,6 +388,8 @@ def test_absolute_action_space_trains_on_the_controller_targets(demo_file: Path,
     assert policy.act(torch.from_numpy(ds.obs[0][:2])).shape == (2, 10)
     with pytest.raises(ConfigError, match=r"action_space must be one of \['delta', 'absolute'\]"):
         make_config("bc", {"action_space": "joint"})
+    with pytest.raises(ConfigError, match="action_norm must be min_max with action_space=absolute"):
+        make_config("bc", {"action_space": "absolute", "action_norm": "identity"})
     bare = tmp_path / "no_datagen_info.hdf5"  # e.g. a robomimic file recorded without datagen_info
     bare.write_bytes(demo_file.read_bytes())
     with h5py.File(bare, "a") as f:
