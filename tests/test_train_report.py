@@ -14,7 +14,7 @@ import pytest
 
 from mgtorch.demos.record import record_source_demos
 from mgtorch.errors import DatasetError
-from mgtorch.training.report import collect
+from mgtorch.training.report import aggregate, collect
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -89,3 +89,17 @@ def test_sweep_report(generated_file: Path, tmp_path: Path) -> None:
 def test_report_without_runs_says_what_to_run(tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match="python train.py"):
         collect([tmp_path])
+
+
+def test_a_field_older_summaries_lack_takes_its_default() -> None:
+    """A summary written before a config field existed (here ``action_space``) trained with that field's default:
+    it groups with newer runs that record the default, and apart from runs that set another value."""
+    base = {"task": "stack", "variant": "D0", "policy": "diffusion", "adapt": "transform", "steps": 10,
+            "batch_size": 8, "precision": "fp32", "data": "d/demo.hdf5", "eval_episodes": 2}
+    runs = [{**base, "seed": 0, "success_rate": 0.4, "policy_config": {"lr": 1e-4}},
+            {**base, "seed": 1, "success_rate": 0.6, "policy_config": {"lr": 1e-4, "action_space": "delta"}},
+            {**base, "seed": 0, "success_rate": 0.9, "policy_config": {"lr": 1e-4, "action_space": "absolute"}}]
+    rows = {r["setting"]: r for r in aggregate(runs)}
+    assert sorted(rows) == ["action_space=absolute", "action_space=delta"]
+    assert (rows["action_space=delta"]["n_seeds"], rows["action_space=delta"]["success_mean"]) == (2, 0.5)
+    assert rows["action_space=absolute"]["n_seeds"] == 1

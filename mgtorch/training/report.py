@@ -14,12 +14,15 @@ as MimicGen reports it).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import statistics
 from pathlib import Path
 
 from mgtorch import reporting
+from mgtorch.errors import ConfigError
 from mgtorch.reporting import differing_fields, find_json, grouped_bars, markdown_table, report_main, write_tables
+from models.registry import get_spec
 
 KEYS = ("task", "variant", "policy", "adapt")
 SETTING = ("data", "steps", "batch_size", "precision")  # with the policy config: equal within a row
@@ -41,9 +44,21 @@ def _mean_std(values: list[float | None]) -> tuple[float | str, float | str]:
     return statistics.fmean(xs), statistics.stdev(xs) if len(xs) > 1 else ""
 
 
+def _field_defaults(policy: str) -> dict[str, object]:
+    """The policy config's field defaults ({} for a policy this checkout does not register)."""
+    try:
+        config_cls = get_spec(policy).config_cls
+    except ConfigError:
+        return {}
+    return {f.name: f.default for f in dataclasses.fields(config_cls) if f.default is not dataclasses.MISSING}
+
+
 def _setting(run: dict) -> dict[str, str]:
-    """The run's setting as strings: steps, batch size, precision and every policy config field."""
-    config = run.get("policy_config") or {}
+    """The run's setting as strings: steps, batch size, precision and every policy config field. A field that a
+    summary written before the field existed lacks takes the field's default (what that run trained with), so
+    such a run groups with newer runs of the same setting."""
+    recorded = run.get("policy_config") or {}
+    config = {**_field_defaults(str(run.get("policy", ""))), **recorded} if recorded else {}
     data = Path(str(run.get("data", "")))
     setting = {k: reporting.setting_text(run.get(k, "")) for k in SETTING}
     setting["data"] = data.parent.name if data.name == "demo.hdf5" else data.name  # the dataset's folder
