@@ -32,10 +32,10 @@ COMPACT: dict[str, Any] = {
     # Two levels, wide, and few DDIM steps: on Stack D0 at 2000 steps x 256 (bf16, 50 rollouts per seed) this
     # reached 56.6 ± 11.7% over 7 seeds where (64, 128) with 4 DDIM steps reached 28.7 ± 8.3% and the published
     # (256, 512, 1024) with 10 steps 70.7 ± 7.6% (3 seeds; the same checkpoints with 2 DDIM steps 80, 80, 80); with
-    # 4000 steps, still under half the published run's CPU time, 71.3 ± 13.0%. Width (192, 384), lr 3e-4 and
-    # absolute target actions gained nothing at 2000 steps (README, results). One chunk costs 6-11 ms on one CPU
-    # core (traced, see DiffusionPolicy._denoiser; eagerly 1.5x that), against ~450 ms for the published size
-    # (README, results). A third level (256 channels) tripled the per-call cost.
+    # 4000 steps, still under half the published run's CPU time, 71.3 ± 13.0%. Width (192, 384), step embedding
+    # 256, lr 3e-4 and absolute target actions gained nothing at 2000 steps (README, results). One chunk costs
+    # 6-11 ms on one CPU core (traced, see DiffusionPolicy._denoiser; eagerly 1.5x that), against ~450 ms for the
+    # published size (README, results). A third level (256 channels) tripled the per-call cost.
     "down_dims": (128, 256),
     "diffusion_step_embed_dim": 64,
     "num_inference_steps": 2,
