@@ -213,6 +213,7 @@ def test_source_not_a_dataset_raises(tmp_path: Path) -> None:
     ({"num_fixed_steps": -1}, "datagen.num_fixed_steps"),
     ({"transit_noise": -0.5}, "datagen.transit_noise"),
     ({"max_steps": -1}, "datagen.max_steps"),
+    ({"success_hold_steps": -1}, "datagen.success_hold_steps"),
     ({"subtask_term_offset_range": [[10, 20], [1, 2]]}, "datagen.subtask_term_offset_range"),
     ({"subtask_term_offset_range": [[20, 10], [0, 0]]}, "datagen.subtask_term_offset_range"),
     ({"subtask_term_offset_range": [[-1, 2], [0, 0]]}, "datagen.subtask_term_offset_range"),
@@ -271,6 +272,45 @@ def test_generate_attempt_stack_success_rate_and_fields(stack_env: ManipulationE
         assert bool(ep.rewards[-1]) == r.success  # stop_on_success: a success ends the episode
         assert ep.datagen_info["target_pose"].shape == (r.num_steps, 4, 4)
     assert successes >= 7, f"only {successes}/10 stack D0 attempts succeeded"
+
+
+def test_generate_attempt_goes_on_for_the_success_hold(stack_env: ManipulationEnv,
+                                                      tmp_path_factory: pytest.TempPathFactory) -> None:
+    """success_hold_steps=H: a successful attempt is the hold-0 attempt of the same scene and noise draws plus the
+    next H steps of the source's tail, every one of them successful."""
+    path = tmp_path_factory.mktemp("hold") / "stack_hold8.hdf5"
+    record_source_demos("stack", "D0", 3, path, seed=0, progress=False, success_hold_steps=8)
+    sources = load_source_demos(path, stack_env.task)
+    adapter = get_adapter("transform")
+    hold = 5
+    checked = 0
+    for a in range(4):
+        runs = []
+        for h in (0, hold):
+            stack_env.reset(seed=2000 + a)
+            runs.append(generate_attempt(stack_env, sources, adapter, DatagenConfig(success_hold_steps=h),
+                                         np.random.default_rng([1, a])))
+        short, held = runs
+        assert short.success == held.success
+        if not short.success:
+            continue
+        checked += 1
+        a0, a1 = short.recorder.episode(), held.recorder.episode()
+        n = a0.num_samples
+        assert a1.num_samples == held.num_steps == n + hold and held.subtask_steps[-1] == n + hold
+        np.testing.assert_array_equal(a1.actions[:n], a0.actions)
+        assert a0.rewards[:-1].sum() == 0 and np.all(a1.rewards[n - 1:] == 1)
+        assert np.all(a1.actions[n - 1:, 6] < 0)  # the source's tail keeps the gripper open
+    assert checked >= 2, f"only {checked}/4 attempts succeeded"
+
+
+def test_generate_source_path_names_the_hold() -> None:
+    from mgtorch.datagen.runner import resolve_paths
+    assert resolve_paths(GenerateConfig())[0] == Path("data/source/stack_D0.hdf5")
+    held = GenerateConfig(datagen=DatagenConfig(success_hold_steps=10))
+    assert resolve_paths(held)[0] == Path("data/source/stack_D0_hold10.hdf5")
+    assert resolve_paths(GenerateConfig(source="x.hdf5", datagen=DatagenConfig(success_hold_steps=10)))[0] \
+        == Path("x.hdf5")
 
 
 def test_generate_attempt_without_recording(stack_env: ManipulationEnv,

@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from mgtorch import geometry as g
-from mgtorch.demos.record import EpisodeRecorder, RecordStats, record_source_demos, run_actions
+from mgtorch.demos.record import EpisodeRecorder, RecordStats, SuccessHold, record_source_demos, run_actions
 from mgtorch.demos.scripted import get_script
 from mgtorch.envs.base import make_env
 from mgtorch.errors import ConfigError, SimulationError, UnknownNameError
@@ -188,11 +188,53 @@ def test_recording_is_reproducible(tmp_path: Path) -> None:
             np.testing.assert_array_equal(fa[f"data/demo_0/{key}"][()], fb[f"data/demo_0/{key}"][()])
 
 
+def test_success_hold_counts_consecutive_successes() -> None:
+    first = SuccessHold(0)
+    assert [first.update(s) for s in (False, True)] == [False, True] and first.reached
+    hold = SuccessHold(2)
+    # a lapse restarts the count; the episode ends on the third success in a row; success stays latched
+    ends = [hold.update(s) for s in (False, True, True, False, True, True, True)]
+    assert ends == [False, False, False, False, False, False, True] and hold.reached
+    with pytest.raises(ConfigError, match="success_hold_steps must be >= 0"):
+        SuccessHold(-1)
+
+
+def test_recording_goes_on_after_success_for_the_hold(tmp_path: Path) -> None:
+    """With success_hold_steps=H each demo is the hold-0 demo of the same seed plus H more steps of the script,
+    all successful, and its gripper is open for more than the one step that first broke the grasp."""
+    hold = 6
+    short = record_source_demos("stack", "D0", 2, tmp_path / "h0.hdf5", seed=0, progress=False)
+    held = record_source_demos("stack", "D0", 2, tmp_path / "h6.hdf5", seed=0, progress=False,
+                               success_hold_steps=hold)
+    assert short.num_attempts == held.num_attempts
+    with h5py.File(short.path, "r") as fa, h5py.File(held.path, "r") as fb:
+        assert int(fb["data"].attrs["success_hold_steps"]) == hold
+        assert int(fa["data"].attrs["success_hold_steps"]) == 0
+        for name in ("demo_0", "demo_1"):
+            a, b = fa[f"data/{name}"], fb[f"data/{name}"]
+            n = a["actions"].shape[0]
+            assert b["actions"].shape[0] == n + hold
+            np.testing.assert_array_equal(b["actions"][:n], a["actions"][()])
+            np.testing.assert_array_equal(b["states"][:n], a["states"][()])
+            rewards = b["rewards"][()]
+            assert rewards[: n - 1].sum() == 0 and np.all(rewards[n - 1:] == 1)
+            assert np.all(b["actions"][n - 1:, 6] < 0), "the script keeps the gripper open after release"
+    env = make_env("stack")
+    with h5py.File(held.path, "r") as f:  # the extra steps replay to the same successful end
+        ep = f["data/demo_0"]
+        env.set_state(ep["states"][0])
+        oks = [env.step(a)[2] for a in ep["actions"][()]]
+    assert all(oks[-hold - 1:])
+
+
 def test_record_errors(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="num_demos must be >= 1"):
         record_source_demos("stack", "D0", 0, tmp_path / "x.hdf5", progress=False)
     with pytest.raises(UnknownNameError, match="unknown task 'tower'"):
         record_source_demos("tower", "D0", 1, tmp_path / "x.hdf5", progress=False)
+    with pytest.raises(ConfigError, match="success_hold_steps must be >= 0"):
+        record_source_demos("stack", "D0", 1, tmp_path / "x.hdf5", progress=False, success_hold_steps=-1)
+    assert not (tmp_path / "x.hdf5").exists()
     path = tmp_path / "short.hdf5"
     with pytest.raises(ConfigError, match="raise max_attempts"):
         record_source_demos("stack", "D0", 2, path, max_attempts=1, progress=False)

@@ -23,7 +23,10 @@ class DatagenConfig:
     interpolate_from_last_target: bool = True  # False: from the measured end-effector pose
     transit_noise: float = 0.0  # action noise during interpolation (0: none)
     action_noise: float = 0.05  # Gaussian sigma on the 6 arm action dims
-    stop_on_success: bool = True
+    stop_on_success: bool = True  # end an attempt once it has succeeded (false: execute every segment to its end)
+    # steps an attempt goes on after its first success before it ends (robosuite's human demos: 10); it also
+    # applies to source demos recorded by the scripted demonstrator (data/source/<task>_D0_hold<N>.hdf5)
+    success_hold_steps: int = 0
     abort_on_constraint: bool = False  # abort as soon as a subtask's held object slips (DynaMimicGen)
     # use the task's declared object symmetries (Task.symmetries): of an n-fold symmetric object's equivalent
     # frames, select and transform against the one closest to the source's (false: MimicGen's plain frames)
@@ -40,6 +43,7 @@ class DatagenConfig:
             "transit_noise": self.transit_noise >= 0,
             "action_noise": 0 <= self.action_noise <= 1,
             "max_steps": self.max_steps >= 0,
+            "success_hold_steps": self.success_hold_steps >= 0,
         }
         for key, ok in checks.items():
             if not ok:
@@ -70,7 +74,9 @@ class GenerateConfig:
     task: TaskConfig = field(default_factory=TaskConfig)
     adapt: AdaptConfig = field(default_factory=AdaptConfig)
     datagen: DatagenConfig = field(default_factory=DatagenConfig)
-    source: str = ""  # source HDF5; "" -> data/source/<task>_D0.hdf5, recorded if missing
+    # source HDF5; "" -> data/source/<task>_D0.hdf5 (<task>_D0_hold<N>.hdf5 with datagen.success_hold_steps=N),
+    # recorded with the scripted demonstrator if missing
+    source: str = ""
     num_source_demos: int = 10
     num_demos: int = 100  # successes wanted (guarantee=True) or attempts (guarantee=False)
     guarantee: bool = True

@@ -15,7 +15,7 @@ from mgtorch.adapt.base import Adapter
 from mgtorch.datagen.config import DatagenConfig
 from mgtorch.datagen.selection import SelectionContext, get_selection, nearest_symmetric_frame
 from mgtorch.datagen.source import SourceDemo, offset_boundaries
-from mgtorch.demos.record import EpisodeRecorder
+from mgtorch.demos.record import EpisodeRecorder, SuccessHold
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.task import SubtaskSpec
 from mgtorch.errors import SimulationError
@@ -74,7 +74,8 @@ def generate_attempt(env: ManipulationEnv, sources: list[SourceDemo], adapter: A
     max_steps = cfg.max_steps or env.task.horizon
     rec = EpisodeRecorder(env) if record else None
     src_idx: list[int] = []
-    success = False
+    done = SuccessHold(cfg.success_hold_steps)
+    over = False  # success has held long enough (stop_on_success) or the step budget is spent
     failed: str | None = None
     steps = 0
     subtask_steps: list[int] = []
@@ -112,7 +113,7 @@ def generate_attempt(env: ManipulationEnv, sources: list[SourceDemo], adapter: A
                 T = plan.target(k, env)
                 succ = _execute(env, rec, T, grip[k], cfg.action_noise, rng)
                 steps += 1
-                success = success or succ
+                over = (done.update(succ) and cfg.stop_on_success) or steps >= max_steps
                 if not signal_seen and env.task.subtask_signals(env)[spec.term_signal]:
                     signal_seen = True
                 if (cfg.abort_on_constraint and spec.holds and k >= 3 and grip[k] > 0
@@ -120,16 +121,17 @@ def generate_attempt(env: ManipulationEnv, sources: list[SourceDemo], adapter: A
                     failed = spec.name  # the held object slipped: abort at once
                     return AttemptResult(False, False, failed, src_idx, rec, steps, "constraint violated",
                                          subtask_steps)
-                if (success and cfg.stop_on_success) or steps >= max_steps:
+                if over:
                     break
             T_last = env.last_target.copy()
             subtask_steps.append(steps)
             if failed is None and not signal_seen:
                 failed = spec.name
-            if (success and cfg.stop_on_success) or steps >= max_steps:
+            if over:
                 break
     except SimulationError as e:
         return AttemptResult(False, True, None, src_idx, rec, steps, str(e), subtask_steps)
+    success = done.reached
     if not success and failed is None:
         failed = specs[-1].name
     return AttemptResult(success, False, None if success else failed, src_idx, rec, steps, "", subtask_steps)

@@ -45,7 +45,8 @@ class Progress:
 
 
 def resolve_paths(cfg: GenerateConfig) -> tuple[Path, Path]:
-    source = Path(cfg.source or f"data/source/{cfg.task.name}_D0.hdf5")
+    hold = cfg.datagen.success_hold_steps
+    source = Path(cfg.source or f"data/source/{cfg.task.name}_D0{f'_hold{hold}' if hold else ''}.hdf5")
     suffix = "" if cfg.task.perturb == "none" else f"_{cfg.task.perturb}"
     out = Path(cfg.out or f"data/generated/{cfg.task.name}_{cfg.task.variant}_{cfg.adapt.name}{suffix}")
     return source, out
@@ -119,7 +120,7 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
         print(f"[mgtorch] no source demos at {source}: recording {cfg.num_source_demos} with the scripted "
               f"demonstrator")
         st = record_source_demos(cfg.task.name, "D0", cfg.num_source_demos, source, seed=cfg.seed,
-                                 progress=cfg.progress)
+                                 progress=cfg.progress, success_hold_steps=cfg.datagen.success_hold_steps)
         print(f"[mgtorch] recorded {st.num_demos} source demos in {st.num_attempts} attempts -> {source}")
     load_source_demos(source, task)  # fail early on a malformed source file, before any output exists
     demo_path, failed_path, progress_path = out / "demo.hdf5", out / "demo_failed.hdf5", out / "progress.json"

@@ -72,21 +72,42 @@ class EpisodeRecorder:
         )
 
 
+class SuccessHold:
+    """Decides when a successful episode ends: once the task's predicate has held for `hold` consecutive steps
+    after the step it first held on (robosuite's human-demo collection goes on 10 steps after the goal is
+    reached); hold=0 ends it on the first success. A lapse restarts the count. `reached` is the latched success."""
+
+    def __init__(self, hold: int) -> None:
+        if hold < 0:
+            raise ConfigError(f"success_hold_steps must be >= 0, got {hold}")
+        self.hold = hold
+        self.run = 0
+        self.reached = False
+
+    def update(self, success: bool) -> bool:
+        """Account one step's success; True when the episode should end now."""
+        self.reached = self.reached or success
+        self.run = self.run + 1 if success else 0
+        return self.run > self.hold
+
+
 def run_actions(env: ManipulationEnv, actions: Iterable[np.ndarray], max_steps: int,
-                stop_on_success: bool = True) -> tuple[EpisodeRecorder, bool]:
-    """Execute actions while recording; returns the recorder and whether success was reached (latched)."""
+                stop_on_success: bool = True, success_hold_steps: int = 0) -> tuple[EpisodeRecorder, bool]:
+    """Execute actions while recording; returns the recorder and whether success was reached (latched).
+
+    stop_on_success ends the episode `success_hold_steps` steps after the predicate first holds (see
+    `SuccessHold`), or earlier when the actions run out."""
     rec = EpisodeRecorder(env)
-    success = False
+    done = SuccessHold(success_hold_steps)
     for action in actions:
         if len(rec) >= max_steps:
             break
         rec.before_step()
         _, _, succ, _ = env.step(action)
         rec.after_step(action, succ)
-        success = success or succ
-        if success and stop_on_success:
+        if done.update(succ) and stop_on_success:
             break
-    return rec, success
+    return rec, done.reached
 
 
 @dataclass
@@ -102,14 +123,19 @@ class RecordStats:
 
 
 def record_source_demos(task: str, variant: str, num_demos: int, path: str | Path, seed: int = 0,
-                        max_attempts: int | None = None, progress: bool = True) -> RecordStats:
+                        max_attempts: int | None = None, progress: bool = True,
+                        success_hold_steps: int = 0) -> RecordStats:
     """Run the task's scripted demonstrator until `num_demos` successes; write them to `path` (robomimic HDF5).
+
+    Each demo ends `success_hold_steps` steps after the task first succeeds (see `SuccessHold`), or when the
+    demonstrator's script ends; the value is stored in the file's `data` attributes.
 
     Attempt i resets the scene with seed `seed + i` and draws the demonstrator's variation from its own stream,
     so a file is reproducible from (task, variant, seed). Failed attempts are dropped and counted.
     """
     if num_demos < 1:
         raise ConfigError(f"num_demos must be >= 1, got {num_demos}")
+    SuccessHold(success_hold_steps)  # validate before anything is written
     max_attempts = max_attempts or 5 * num_demos
     env = ManipulationEnv(task=task, variant=variant)
     script = get_script(task)
@@ -117,7 +143,8 @@ def record_source_demos(task: str, variant: str, num_demos: int, path: str | Pat
     path.parent.mkdir(parents=True, exist_ok=True)
     attempts = problematic = 0
     bar = tqdm(total=num_demos, desc=f"recording {task} {variant} source demos", disable=not progress)
-    with DatasetWriter(path, env.env_args(), extra_attrs={"source": "scripted", "seed": seed}) as writer:
+    attrs = {"source": "scripted", "seed": seed, "success_hold_steps": success_hold_steps}
+    with DatasetWriter(path, env.env_args(), extra_attrs=attrs) as writer:
         while writer.num_demos < num_demos:
             if attempts >= max_attempts:
                 raise ConfigError(f"only {writer.num_demos}/{num_demos} successful demos in {attempts} attempts; "
@@ -126,7 +153,8 @@ def record_source_demos(task: str, variant: str, num_demos: int, path: str | Pat
             rng = np.random.default_rng([seed, attempts, 1])
             attempts += 1
             try:
-                rec, ok = run_actions(env, _take(script(env, rng)), env.task.horizon)
+                rec, ok = run_actions(env, _take(script(env, rng)), env.task.horizon,
+                                      success_hold_steps=success_hold_steps)
             except SimulationError:
                 problematic += 1
                 continue
