@@ -306,9 +306,9 @@ def test_generate_attempt_goes_on_for_the_success_hold(stack_env: ManipulationEn
 
 def test_generate_source_path_names_the_hold() -> None:
     from mgtorch.datagen.runner import resolve_paths
-    assert resolve_paths(GenerateConfig())[0] == Path("data/source/stack_D0.hdf5")
-    held = GenerateConfig(datagen=DatagenConfig(success_hold_steps=10))
-    assert resolve_paths(held)[0] == Path("data/source/stack_D0_hold10.hdf5")
+    assert resolve_paths(GenerateConfig())[0] == Path("data/source/stack_D0_hold10.hdf5")
+    at_success = GenerateConfig(datagen=DatagenConfig(success_hold_steps=0))
+    assert resolve_paths(at_success)[0] == Path("data/source/stack_D0.hdf5")
     assert resolve_paths(GenerateConfig(source="x.hdf5", datagen=DatagenConfig(success_hold_steps=10)))[0] \
         == Path("x.hdf5")
 

@@ -104,7 +104,10 @@ def test_robomimic_layout(recorded: tuple[str, Path, RecordStats]) -> None:
             assert d["rewards"].shape == (T,) and d["dones"].shape == (T,)
             dones, rewards = d["dones"][()], d["rewards"][()]
             assert dones[-1] == 1 and not dones[:-1].any()
-            assert rewards[-1] == 1.0 and not rewards[:-1].any(), "recording stops at the first success"
+            hold = int(data.attrs["success_hold_steps"])  # the default, 10
+            first = int(np.argmax(rewards))
+            assert hold == 10 and rewards[first:].all() and len(rewards) - first == hold + 1, \
+                "recording stops once success has held for success_hold_steps steps"
             assert set(d["obs"]) == ROBOMIMIC_OBS and set(d["next_obs"]) == ROBOMIMIC_OBS
             for key in ROBOMIMIC_OBS:
                 obs, nxt = d["obs"][key][()], d["next_obs"][key][()]
@@ -203,7 +206,8 @@ def test_recording_goes_on_after_success_for_the_hold(tmp_path: Path) -> None:
     """With success_hold_steps=H each demo is the hold-0 demo of the same seed plus H more steps of the script,
     all successful, and its gripper is open for more than the one step that first broke the grasp."""
     hold = 6
-    short = record_source_demos("stack", "D0", 2, tmp_path / "h0.hdf5", seed=0, progress=False)
+    short = record_source_demos("stack", "D0", 2, tmp_path / "h0.hdf5", seed=0, progress=False,
+                                success_hold_steps=0)
     held = record_source_demos("stack", "D0", 2, tmp_path / "h6.hdf5", seed=0, progress=False,
                                success_hold_steps=hold)
     assert short.num_attempts == held.num_attempts

@@ -124,11 +124,12 @@ class RecordStats:
 
 def record_source_demos(task: str, variant: str, num_demos: int, path: str | Path, seed: int = 0,
                         max_attempts: int | None = None, progress: bool = True,
-                        success_hold_steps: int = 0) -> RecordStats:
+                        success_hold_steps: int = 10) -> RecordStats:
     """Run the task's scripted demonstrator until `num_demos` successes; write them to `path` (robomimic HDF5).
 
-    Each demo ends `success_hold_steps` steps after the task first succeeds (see `SuccessHold`), or when the
-    demonstrator's script ends; the value is stored in the file's `data` attributes.
+    Each demo ends `success_hold_steps` steps after the task first succeeds (see `SuccessHold`; 10, as
+    `DatagenConfig.success_hold_steps`), or when the demonstrator's script ends; the value is stored in the file's
+    `data` attributes.
 
     Attempt i resets the scene with seed `seed + i` and draws the demonstrator's variation from its own stream,
     so a file is reproducible from (task, variant, seed). Failed attempts are dropped and counted.
