@@ -56,7 +56,9 @@ def test_batched_rollouts_are_the_sequential_ones(demo_file: Path) -> None:
         names = sorted(f["data"], key=lambda n: int(n.split("_")[1]))
         assert [int(f["data"][n].attrs["seed"]) for n in names] == [0, 1, 2]
         actions = [f["data"][n]["actions"][:] for n in names]
-    lengths = [len(a) for a in actions]
+        # a rollout ends at the first success; the demos go on success_hold_steps more steps
+        lengths = [int(np.argmax(f["data"][n]["rewards"][:])) + 1 for n in names]
+    assert all(n < len(a) for n, a in zip(lengths, actions, strict=True))
     assert len(set(lengths)) > 1  # so some rows end before the others in a batch
     obs_dim = SequenceDataset(demo_file).obs_dim  # what the rollouts must hand the policy
     for batch in (1, 2, 3):
@@ -83,13 +85,14 @@ def test_absolute_actions_replay_the_demos(demo_file: Path) -> None:
     own delta actions, and retrace the recorded end-effector path to float32 rounding."""
     ds = SequenceDataset(demo_file, seq_len=1, split="all", action_space="absolute")
     assert ds.action_dim == 10
-    lengths = [len(a) for a in ds.actions]
+    with h5py.File(demo_file) as f:  # a rollout ends at the first success
+        lengths = [int(np.argmax(f["data"][f"demo_{i}"]["rewards"][:])) + 1 for i in range(len(ds.actions))]
     policy = _Replay(ds.actions, 3, ds.obs_dim, action_space="absolute")
     assert rollout_successes(policy, "stack", "D0", 3, horizon=max(lengths) + 20, seed=0, batch=3) == [True] * 3
     recorded = SequenceDataset(demo_file, seq_len=1, split="all").obs
     for row, n in enumerate(lengths):  # the observations the policy was handed, against the recorded ones
         seen = torch.stack([c[row] for c in policy.seen[-1][:n]]).numpy()
-        assert np.abs(seen - recorded[row]).max() < 1e-5
+        assert np.abs(seen - recorded[row][:n]).max() < 1e-5
     # a target the policy moves half a metre away is clipped to the controller's per-step range, as recorded
     # actions are: one step of such a target moves the hand no further than a full-scale delta action does
     env = ManipulationEnv(task="stack", variant="D0")
