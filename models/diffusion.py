@@ -43,8 +43,8 @@ COMPACT: dict[str, Any] = {
     # 8000 steps of epsilon prediction reach 0.042 (normalised units, same network, data and DDIM sampler)
     "prediction_type": "sample",
     # replan every 2 control steps: on demos that go on after success (datagen.success_hold_steps=10) this scored
-    # 73.2% over 6 seeds where the published 8 scored 59.6 (same checkpoints, README "Diffusion and the release");
-    # on demos that end at the first success anything under 8 collapses (4: 1.3%)
+    # 72.7 ± 5.6% over 6 seeds where the published 8 scored 60.3 ± 10.2 (same checkpoints; README, "Diffusion and
+    # the release"); on demos that end at the first success anything under 8 collapses (4: 1.3%)
     "n_action_steps": 2,
 }
 
