@@ -75,8 +75,8 @@ class GenerateConfig:
     task: TaskConfig = field(default_factory=TaskConfig)
     adapt: AdaptConfig = field(default_factory=AdaptConfig)
     datagen: DatagenConfig = field(default_factory=DatagenConfig)
-    # source HDF5; "" -> data/source/<task>_D0.hdf5 (<task>_D0_hold<N>.hdf5 with datagen.success_hold_steps=N),
-    # recorded with the scripted demonstrator if missing
+    # source HDF5; "" -> data/source/<task>_D0_hold<N>.hdf5, N = datagen.success_hold_steps (<task>_D0.hdf5 for
+    # N = 0), recorded with the scripted demonstrator if missing
     source: str = ""
     num_source_demos: int = 10
     num_demos: int = 100  # successes wanted (guarantee=True) or attempts (guarantee=False)
