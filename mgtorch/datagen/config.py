@@ -6,6 +6,10 @@ from dataclasses import dataclass, field
 
 from mgtorch.errors import ConfigError
 
+# steps a demo goes on after the task first succeeds: robosuite's human-demo collection goes on 10, so the data
+# show the release (the scripted source demos use it too: mgtorch.demos.record.record_source_demos)
+SUCCESS_HOLD_STEPS = 10
+
 
 @dataclass
 class DatagenConfig:
@@ -24,10 +28,10 @@ class DatagenConfig:
     transit_noise: float = 0.0  # action noise during interpolation (0: none)
     action_noise: float = 0.05  # Gaussian sigma on the 6 arm action dims
     stop_on_success: bool = True  # end an attempt once it has succeeded (false: execute every segment to its end)
-    # steps an attempt goes on after its first success before it ends (robosuite's human-demo collection: 10, so
-    # the data show the release); it also applies to source demos recorded by the scripted demonstrator
-    # (data/source/<task>_D0_hold<N>.hdf5; N = 0: <task>_D0.hdf5, demos that end on the first success)
-    success_hold_steps: int = 10
+    # steps an attempt goes on after its first success before it ends; it also applies to source demos recorded by
+    # the scripted demonstrator (data/source/<task>_D0_hold<N>.hdf5; N = 0: <task>_D0.hdf5, demos that end on the
+    # first success)
+    success_hold_steps: int = SUCCESS_HOLD_STEPS
     abort_on_constraint: bool = False  # abort as soon as a subtask's held object slips (DynaMimicGen)
     # use the task's declared object symmetries (Task.symmetries): of an n-fold symmetric object's equivalent
     # frames, select and transform against the one closest to the source's (false: MimicGen's plain frames)

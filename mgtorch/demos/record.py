@@ -14,6 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mgtorch.data.robomimic_io import DatasetWriter, Episode
+from mgtorch.datagen.config import SUCCESS_HOLD_STEPS
 from mgtorch.demos.scripted import get_script
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.errors import ConfigError, SimulationError
@@ -124,11 +125,11 @@ class RecordStats:
 
 def record_source_demos(task: str, variant: str, num_demos: int, path: str | Path, seed: int = 0,
                         max_attempts: int | None = None, progress: bool = True,
-                        success_hold_steps: int = 10) -> RecordStats:
+                        success_hold_steps: int = SUCCESS_HOLD_STEPS) -> RecordStats:
     """Run the task's scripted demonstrator until `num_demos` successes; write them to `path` (robomimic HDF5).
 
-    Each demo ends `success_hold_steps` steps after the task first succeeds (see `SuccessHold`; 10, as
-    `DatagenConfig.success_hold_steps`), or when the demonstrator's script ends; the value is stored in the file's
+    Each demo ends `success_hold_steps` steps after the task first succeeds (see `SuccessHold`; by default
+    `DatagenConfig`'s, 10), or when the demonstrator's script ends; the value is stored in the file's
     `data` attributes.
 
     Attempt i resets the scene with seed `seed + i` and draws the demonstrator's variation from its own stream,
