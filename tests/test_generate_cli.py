@@ -19,6 +19,7 @@ import h5py
 import numpy as np
 import pytest
 
+from mgtorch.datagen.config import SUCCESS_HOLD_STEPS
 from mgtorch.envs.base import ManipulationEnv
 from tests.test_datagen import NUM_SOURCES, recorded_source
 
@@ -122,6 +123,8 @@ def test_demo_file_layout(baseline: Path) -> None:
             for key in ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object"):
                 assert g["obs"][key].shape[0] == T and g["next_obs"][key].shape[0] == T
         assert int(data.attrs["total"]) == total
+        assert (data.attrs["adapt"], int(data.attrs["seed"])) == ("transform", 0)
+        assert int(data.attrs["success_hold_steps"]) == SUCCESS_HOLD_STEPS  # the trainer reads it back
 
 
 def test_every_demo_replays_to_success(baseline: Path) -> None:
@@ -202,6 +205,8 @@ ERROR_CASES = {  # name -> (overrides, expected status (None: any non-zero), tex
     "unknown_variant": (["task.variant=D7"], 2, "no variant 'D7'"),
     "out_of_range": (["datagen.nn_k=0"], 2, "datagen.nn_k"),
     "existing_out": ([f"num_demos={NUM_DEMOS}", "seed=0"], 2, "resume=true"),  # out= the reference run
+    "resume_other_hold": ([f"num_demos={NUM_DEMOS}", "seed=0", "resume=true", "datagen.success_hold_steps=3"], 2,
+                          f"success_hold_steps={SUCCESS_HOLD_STEPS!r}, not 3"),  # out= the reference run too
     "unknown_task": (["task=nope"], None, "task/nope"),
     "unknown_key": (["nope=1"], None, "nope"),
 }
@@ -217,7 +222,7 @@ def error_runs(baseline: Path, stack_source: Path, tmp_path_factory: pytest.Temp
         f.create_dataset("not_data", data=np.zeros(3))
     procs = {}
     for name, (overrides, _, _) in ERROR_CASES.items():
-        out = baseline if name == "existing_out" else root / name
+        out = baseline if name in ("existing_out", "resume_other_hold") else root / name
         cmd = command(stack_source, out, *[o.format(bad=bad) for o in overrides])
         procs[name] = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     results = {}
@@ -241,9 +246,11 @@ def test_error_exits_with_a_clear_message(case: str, error_runs: dict[str, tuple
 
 
 def test_rejected_rerun_leaves_the_existing_run_intact(baseline: Path, error_runs: dict) -> None:
-    assert error_runs["existing_out"][0] == 2
+    assert error_runs["existing_out"][0] == 2 and error_runs["resume_other_hold"][0] == 2
     assert len(read_demos(baseline / "demo.hdf5")) == NUM_DEMOS
     assert json.loads((baseline / "stats.json").read_text())["num_success"] == NUM_DEMOS
+    assert f"success_hold_steps: {SUCCESS_HOLD_STEPS}" in (baseline / "config.yaml").read_text()
+    assert not (baseline / "demo.hdf5.partial").exists()
 
 
 def test_report_tabulates_the_run(baseline: Path, tmp_path: Path) -> None:

@@ -255,6 +255,23 @@ def test_writer_keeps_partial_on_error_and_refuses_other_env(tmp_path: Path) -> 
     assert list_demos(path) == ["demo_0"]
 
 
+def test_writer_refuses_to_resume_a_file_written_with_other_extra_attrs(tmp_path: Path) -> None:
+    path = tmp_path / "gen.hdf5"
+    extra = {"adapt": "transform", "seed": 0, "success_hold_steps": 10}
+    with DatasetWriter(path, ENV_ARGS, extra) as w:
+        w.append(make_episode(0))
+    before = path.read_bytes()
+    for key, value in (("adapt", "dmp"), ("seed", 1), ("success_hold_steps", 0)):
+        with pytest.raises(DatasetError, match=f"written with {key}={extra[key]!r}, not {value!r}"):
+            DatasetWriter(path, ENV_ARGS, {**extra, key: value}, resume=True)
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["gen.hdf5"]
+    # the same settings, or a key the file lacks (written before it existed), resume and number on
+    with DatasetWriter(path, ENV_ARGS, {**extra, "generator": "mgtorch"}, resume=True) as w:
+        assert w.append(make_episode(1)) == "demo_1"
+    with h5py.File(path, "r") as f:
+        assert f["data"].attrs["generator"] == "mgtorch" and int(f["data"].attrs["success_hold_steps"]) == 10
+
+
 def _good(path: Path) -> Path:
     return write_dataset(path, [make_episode(0, T=4), make_episode(1, T=4)], ENV_ARGS)
 

@@ -5,12 +5,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+import shutil
 import struct
 import subprocess
 import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 import torch
@@ -176,6 +179,23 @@ def kill_at(step: int) -> Callable[[int], None]:
         if s == step:
             raise Killed
     return on_step
+
+
+def test_short_chunks_on_demos_without_a_success_hold_warn(demo_file: Path, tmp_path: Path) -> None:
+    unheld = tmp_path / "hold0.hdf5"
+    shutil.copyfile(demo_file, unheld)
+    with h5py.File(unheld, "a") as f:
+        assert int(f["data"].attrs["success_hold_steps"]) == 10  # what the recorder wrote
+        f["data"].attrs["success_hold_steps"] = 0
+    with pytest.warns(UserWarning, match=r"success_hold_steps=0 .*n_action_steps=4 per chunk.*n_action_steps=8$"):
+        train(tiny_cfg("diffusion", unheld, tmp_path / "short", steps=2))
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=".*success_hold_steps")
+        train(tiny_cfg("diffusion", demo_file, tmp_path / "held", steps=2))  # the recorder's default hold
+        cfg = tiny_cfg("diffusion", unheld, tmp_path / "long", steps=2)
+        cfg.policy.overrides.update(horizon=16, n_action_steps=8)
+        train(cfg)
+        train(tiny_cfg("bc_rnn", unheld, tmp_path / "rnn", steps=2))  # acts every step: no chunks
 
 
 def test_validation_loss_is_the_held_out_loss(demo_file: Path, tmp_path: Path) -> None:

@@ -21,6 +21,7 @@ from mgtorch.data.robomimic_format import (
     Episode,
     PathLike,
     _data_group,
+    _from_h5,
     _load_env_args,
     _open,
     _sorted_demos,
@@ -242,6 +243,12 @@ class DatasetWriter:
                     "resume with the same config or write to a new path"
                 )
             data.attrs["env_args"] = wanted
+            for key, value in (extra_attrs or {}).items():
+                if key in data.attrs and not np.array_equal(np.asarray(_from_h5(data.attrs[key])), np.asarray(value)):
+                    raise DatasetError(
+                        f"{self.partial_path} was written with {key}={_from_h5(data.attrs[key])!r}, not {value!r}; "
+                        "resume with the same settings or write to a new path"
+                    )
             _set_extra_attrs(data, extra_attrs)
             for name in list(data):
                 if isinstance(data[name], h5py.Group) and "num_samples" not in data[name].attrs:

@@ -128,16 +128,18 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
         raise ConfigError(f"{out} already holds a generation run; pass resume=true to continue it or choose "
                           f"another out=")
     out.mkdir(parents=True, exist_ok=True)
+    prog = Progress(**json.loads(progress_path.read_text())) if cfg.resume and progress_path.exists() \
+        else Progress()
+    env_args = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant, perturb=cfg.task.perturb).env_args()
+    extra = {"generator": "mgtorch", "adapt": cfg.adapt.name, "source": str(source), "seed": cfg.seed,
+             "success_hold_steps": cfg.datagen.success_hold_steps}
+    # a resumed file written with other settings is refused here, before config.yaml is replaced
+    writer = DatasetWriter(demo_path, env_args, extra, resume=cfg.resume)
+    failed_writer = DatasetWriter(failed_path, env_args, extra, resume=cfg.resume) if cfg.keep_failed else None
     if config_yaml is not None:
         tmp = out / f"config.yaml.tmp-{os.getpid()}"
         tmp.write_text(config_yaml)
         os.replace(tmp, out / "config.yaml")
-    prog = Progress(**json.loads(progress_path.read_text())) if cfg.resume and progress_path.exists() \
-        else Progress()
-    env_args = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant, perturb=cfg.task.perturb).env_args()
-    extra = {"generator": "mgtorch", "adapt": cfg.adapt.name, "source": str(source), "seed": cfg.seed}
-    writer = DatasetWriter(demo_path, env_args, extra, resume=cfg.resume)
-    failed_writer = DatasetWriter(failed_path, env_args, extra, resume=cfg.resume) if cfg.keep_failed else None
     _reconcile(prog, writer)
     # failed demos already stored by a killed run (appended, progress not yet saved) are not stored twice
     failed_seen = _max_attempt(failed_writer) if failed_writer is not None else -1

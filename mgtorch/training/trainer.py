@@ -8,6 +8,7 @@ import math
 import os
 import random
 import time
+import warnings
 from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -142,6 +143,27 @@ def _run_settings(cfg: TrainConfig, pcfg: Any) -> dict[str, Any]:
                         "seed": cfg.seed, "batch_size": cfg.batch_size, "precision": cfg.precision})
 
 
+# Stack D0, diffusion on demos that end at the first success: 58% with 8 actions per chunk, 1.3% with 4 (README)
+MIN_ACTION_STEPS_WITHOUT_HOLD = 8
+
+
+def warn_short_chunks_on_unheld_demos(attrs: dict[str, Any], pcfg: Any, path: Path) -> None:
+    """Warn when a receding-horizon policy executing few actions per chunk trains on demos with no success hold.
+
+    Such demos open the gripper on their last step only, and a plan replanned every few steps keeps pushing the
+    release out of its executed part. Files that do not say their hold (imported ones) are left alone.
+    """
+    n_action_steps = getattr(pcfg, "n_action_steps", None)
+    hold = attrs.get("success_hold_steps")
+    if n_action_steps is None or hold is None or int(hold) > 0 or n_action_steps >= MIN_ACTION_STEPS_WITHOUT_HOLD:
+        return
+    warnings.warn(f"{path} was generated with datagen.success_hold_steps=0 (demos end at the first success) and "
+                  f"the policy executes n_action_steps={n_action_steps} per chunk; on such data fewer than "
+                  f"{MIN_ACTION_STEPS_WITHOUT_HOLD} collapsed in our runs (README). Regenerate with the default "
+                  f"datagen.success_hold_steps=10, or set ++policy.overrides.n_action_steps="
+                  f"{MIN_ACTION_STEPS_WITHOUT_HOLD}", UserWarning, stacklevel=2)
+
+
 def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Train ``cfg.policy`` on the dataset; returns the summary also written to ``<out>/summary.json``.
 
@@ -171,6 +193,7 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
     except DatasetError:
         valid = None
     valid_batches = validation_windows(valid, cfg.batch_size) if valid is not None else []
+    warn_short_chunks_on_unheld_demos(dataset.attrs, pcfg, cfg.data_path())
     policy = make_policy(cfg.policy.name, pcfg, dataset.obs_dim, dataset.action_dim)
     policy.fit_normalizers(*dataset.all_steps())
     policy.train()
