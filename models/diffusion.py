@@ -42,10 +42,12 @@ COMPACT: dict[str, Any] = {
     # x0 ("sample") prediction: fitting 2 Stack demos, 3000 steps of it reach a denoised chunk MSE of 0.008 where
     # 8000 steps of epsilon prediction reach 0.042 (normalised units, same network, data and DDIM sampler)
     "prediction_type": "sample",
-    # replan every 2 control steps: on demos that go on after success (datagen.success_hold_steps=10) this scored
-    # 72.7 ± 5.6% over 6 seeds where the published 8 scored 60.3 ± 10.2 (same checkpoints; README, "Diffusion and
-    # the release"); on demos that end at the first success anything under 8 collapses (4: 1.3%)
-    "n_action_steps": 2,
+    # replan every 6 control steps. On demos that go on after success (datagen.success_hold_steps=10), Stack D0
+    # scored 72.3 ± 8.7% over 6 seeds at 6 where the published 8 scored 60.3 ± 10.2 and 2 scored 72.7 ± 5.6 (same
+    # checkpoints); Square D0 scored 82% at 6, 84 at 8, 72 at 4 and 0 at 2, every rollout stalling with the nut
+    # held on the peg where the demonstrator pauses before letting go (README, "Diffusion and the release"). On
+    # demos that end at the first success anything under 8 collapses (Stack, 6: 16.3%, 4: 1.3%)
+    "n_action_steps": 6,
 }
 
 

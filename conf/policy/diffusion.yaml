@@ -5,4 +5,4 @@ overrides:
   diffusion_step_embed_dim: 64
   num_inference_steps: 2
   prediction_type: sample  # fits far faster than epsilon on CPU budgets (models/diffusion.py COMPACT)
-  n_action_steps: 2  # replan every 2 steps; needs demos that go on after success (models/diffusion.py COMPACT)
+  n_action_steps: 6  # replan every 6 steps; needs demos that go on after success (models/diffusion.py COMPACT)
