@@ -75,11 +75,13 @@ def test_delta_action_semantics(env: ManipulationEnv) -> None:
         np.testing.assert_allclose(env.last_target[:3, 3], p_ref, rtol=0, atol=1e-12)
         np.testing.assert_allclose(env.last_target[:3, :3], R_ref, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(env.last_target[3], [0, 0, 0, 1])
-        # the target frame the C-side law measures against is the same pose
-        np.testing.assert_allclose(env.data.mocap_pos[mid], p_ref, rtol=0, atol=1e-12)
+        # the reference frame the C-side law measures against reaches the target when the step is within the
+        # rate limit; else it has moved towards it by exactly the limit (see test_reference_rate_limit)
         q = env.data.mocap_quat[mid]  # MuJoCo (w, x, y, z)
         R_mocap = g.quat_to_matrix(torch.tensor([q[1], q[2], q[3], q[0]], dtype=torch.float64)).numpy()
-        np.testing.assert_allclose(R_mocap, R_ref, rtol=0, atol=1e-9)
+        if rot_angle(R_ref, T[:3, :3]) < 0.5 * cfg.max_ref_rot_speed / env.cfg.control_hz:
+            np.testing.assert_allclose(env.data.mocap_pos[mid], p_ref, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(R_mocap, R_ref, rtol=0, atol=1e-9)
 
 
 def test_delta_action_is_clipped(env: ManipulationEnv) -> None:
@@ -181,12 +183,14 @@ def test_arm_is_not_welded_or_mocap(env: ManipulationEnv) -> None:
         assert m.eq_type[i] != mujoco.mjtEq.mjEQ_WELD, f"equality {i} is a weld"
         if m.eq_type[i] == mujoco.mjtEq.mjEQ_CONNECT:
             assert target not in (m.eq_obj1id[i], m.eq_obj2id[i]), f"equality {i} connects the target body"
-    # the arm joints are driven only by the Cartesian site actuators (no joint position servos)
+    # the arm joints are driven by the Cartesian site actuators and by plain torque motors for the null-space
+    # term (gain 1, no bias: no joint position servos)
     arm_joints = {m.joint(f"joint{i}").id for i in range(1, 8)}
     for act in range(m.nu):
-        if m.actuator_trntype[act] == mujoco.mjtTrn.mjTRN_JOINT:
+        if m.actuator_trntype[act] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[act, 0] in arm_joints:
             name = m.actuator(act).name
-            assert m.actuator_trnid[act, 0] not in arm_joints, f"actuator {name} drives an arm joint"
+            assert act in env.controller.null_acts, f"actuator {name} drives an arm joint"
+            assert m.actuator_gainprm[act, 0] == 1.0 and not m.actuator_biasprm[act].any(), f"{name} is a servo"
     assert all(m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_SITE for a in env.controller.arm_acts)
 
 
@@ -207,7 +211,7 @@ def test_zero_gains_do_not_track(env: ManipulationEnv) -> None:
     acts = env.controller.arm_acts
     env.model.actuator_biasprm[acts, 1:3] = 0.0  # kp = kd = 0 in the C-side law
     env.cfg.controller.kp_null = 0.0
-    env.data.qfrc_applied[:] = 0.0
+    env.data.ctrl[env.controller.null_acts] = 0.0
     moved = _move_target_and_wait(env, offset)
     assert moved < 0.01, f"the hand followed a target with zero gains ({moved:.4f} m)"
     np.testing.assert_array_equal(env.data.actuator_force[acts], 0.0)

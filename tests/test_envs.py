@@ -19,7 +19,7 @@ from mgtorch.errors import ConfigError, UnknownNameError
 
 CASES = [(task, variant) for task in task_names() for variant in get_task(task).variants]
 IDS = [f"{t}-{v}" for t, v in CASES]
-TABLE_Z = 0.8
+TABLE_Z = 0.8  # Stack's table top; Square's is 0.82 (env.task.table_z)
 SETTLE_TOL = 5e-4  # m: objects may shift this much while settling on the table during reset
 
 ROBOT_OBS = {  # robomimic low-dim key -> shape
@@ -47,31 +47,38 @@ def _yaw(T: np.ndarray) -> float:
 
 
 def check_reset_ranges(env: ManipulationEnv) -> None:
-    """The reset distributions documented in mgtorch/envs/tasks/<task>.py (MimicGen's D0/D1/D2)."""
+    """The reset distributions of ../shared TASKS.md (MimicGen's D0/D1/D2) documented in mgtorch/envs/tasks/."""
     task, variant = env.task.name, env.variant
     xy = {name: env.object_pose(name)[:2, 3] for name in env.task.objects}
     if task == "stack":
         r = {"D0": 0.08, "D1": 0.20}[variant]
         for name, (x, y) in xy.items():
             assert _in(x, -r, r) and _in(y, -r, r), f"{name} at {(x, y)} outside +/-{r} m ({variant})"
+        assert np.linalg.norm(xy["cubeA"] - xy["cubeB"]) > 0.0283 + 0.0354 - SETTLE_TOL, "cubes overlap"
     elif task == "square":
         (nx, ny), (px, py) = xy["nut"], xy["peg"]
         peg_yaw = _yaw(env.object_pose("peg"))
+        round_peg = env.data.mocap_pos[env.model.body("round_peg").mocapid[0]][:2]
         if variant == "D0":
             assert _in(nx, -0.115, -0.11) and _in(ny, 0.11, 0.225), f"nut at {(nx, ny)}"
             np.testing.assert_allclose([px, py], [0.23, 0.10], atol=1e-12)
+            np.testing.assert_allclose(round_peg, [0.23, -0.10], atol=1e-12)
             assert peg_yaw == pytest.approx(0.0, abs=1e-12)
         elif variant == "D1":
-            assert _in(nx, -0.2, 0.0) and _in(ny, -0.225, 0.225), f"nut at {(nx, ny)}"
+            assert _in(nx, -0.115, 0.115) and _in(ny, -0.255, 0.255), f"nut at {(nx, ny)}"
             assert _in(px, -0.1, 0.3, 0) and _in(py, -0.2, 0.2, 0), f"peg at {(px, py)}"
+            assert peg_yaw == pytest.approx(0.0, abs=1e-12)
         else:
             assert _in(nx, -0.25, 0.25) and _in(ny, -0.25, 0.25), f"nut at {(nx, ny)}"
             assert _in(px, -0.25, 0.25, 0) and _in(py, -0.25, 0.25, 0), f"peg at {(px, py)}"
             assert _in(peg_yaw, 0.0, np.pi / 2, 1e-9), f"peg yaw {peg_yaw}"
         if variant != "D0":
-            assert np.hypot(nx - px, ny - py) > 0.15 - SETTLE_TOL, "nut sampled over the peg"
+            assert np.linalg.norm(round_peg) > 5, "MimicGen's D1/D2 take the round peg out of the scene"
+            assert np.hypot(nx - px, ny - py) > 0.11 + np.hypot(0.016, 0.016) - SETTLE_TOL, "nut over the peg"
+    z = env.task.table_z
     for name in env.task.objects:  # resting on the table, not under it or thrown in the air
-        assert TABLE_Z < env.object_pose(name)[2, 3] < TABLE_Z + 0.1, f"{name} not on the table"
+        if name != "peg":
+            assert z < env.object_pose(name)[2, 3] < z + 0.1, f"{name} not on the table"
 
 
 def object_positions(env: ManipulationEnv) -> np.ndarray:
@@ -336,15 +343,16 @@ def _stack_scene(env: ManipulationEnv, offset_a: np.ndarray, yaw_a: float = 0.3)
 
 
 def test_stack_success_predicate() -> None:
+    """robosuite's Stack check: A not grasped, A's centre above z = 0.84, A touching B."""
     env = make_env("stack")
     assert _stack_scene(env, np.zeros(3)), "cube A resting on cube B is a success"
     assert _stack_scene(env, np.array([0.01, -0.01, 0.0])), "slightly off-centre still counts"
-    # beside B on the table
-    assert not _stack_scene(env, np.array([0.06, 0.0, -0.05 + 1e-4]))
+    # touching B's top but hanging off its edge: robosuite counts it (A's centre is at z 0.87)
+    assert _stack_scene(env, np.array([0.035, 0.0, 0.0]))
+    # beside B on the table, touching its side: A's centre at z 0.82, not above 0.84
+    assert not _stack_scene(env, np.array([0.045 - 1e-4, 0.0, -0.0499]))
     # floating 3 cm above B, not touching it
     assert not _stack_scene(env, np.array([0.0, 0.0, 0.03]))
-    # touching B but hanging off its edge (centre outside B's footprint)
-    assert not _stack_scene(env, np.array([0.03, 0.0, 0.0]))
 
 
 def test_stack_success_needs_the_gripper_to_let_go() -> None:
@@ -369,16 +377,36 @@ def test_stack_success_needs_the_gripper_to_let_go() -> None:
     assert env.datagen_info()["subtask_term_signals"]["grasp"] == 1.0
 
 
+def _square_scene(env: ManipulationEnv, nut: np.ndarray, peg_xy: np.ndarray | None = None) -> bool:
+    """Nut (and optionally the peg) placed by hand; success evaluated after mj_forward."""
+    if peg_xy is not None:
+        env.data.mocap_pos[env.model.body("peg").mocapid[0]][:2] = peg_xy
+    _place(env, "nut", nut)
+    mujoco.mj_forward(env.model, env.data)
+    return env.is_success()
+
+
 def test_square_success_predicate() -> None:
+    """robosuite's on-peg check (|dx|, |dy| < 0.03 from the peg's axis, nut below z = 0.87) and release
+    check (grip site more than 0.0424 m from the nut's centre), just inside and just outside each threshold."""
     env = make_env("square")
     env.reset(seed=0)
+    z_table = env.task.table_z
+    assert z_table == 0.82
     peg = env.object_pose("peg")[:3, 3]
-    _place(env, "nut", np.array([peg[0], peg[1], TABLE_Z + 0.008]))
-    mujoco.mj_forward(env.model, env.data)
-    assert env.is_success(), "the nut down around the peg is a success"
-    _place(env, "nut", np.array([peg[0], peg[1], TABLE_Z + 0.06]))
-    mujoco.mj_forward(env.model, env.data)
-    assert not env.is_success(), "the nut held up on the peg is not"
-    _place(env, "nut", np.array([peg[0] - 0.15, peg[1], TABLE_Z + 0.008]))
-    mujoco.mj_forward(env.model, env.data)
-    assert not env.is_success(), "the nut on the table beside the peg is not"
+    assert _square_scene(env, np.array([peg[0], peg[1], z_table + 0.01])), "the nut down on the peg"
+    for dx, dy, ok in ((0.0295, 0.0, True), (0.0305, 0.0, False), (0.0, -0.0295, True), (0.0, -0.0305, False)):
+        assert _square_scene(env, np.array([peg[0] + dx, peg[1] + dy, 0.85])) == ok, (dx, dy)
+    assert _square_scene(env, np.array([peg[0], peg[1], 0.8695]))
+    assert not _square_scene(env, np.array([peg[0], peg[1], 0.8705])), "the nut held up on the peg"
+    assert not _square_scene(env, np.array([peg[0] - 0.15, peg[1], z_table + 0.01])), "beside the peg"
+    # the release check: bring the grip site down, then put nut and peg 0.0415 / 0.0430 m from it
+    R_down = np.diag([1.0, -1.0, -1.0])
+    for _ in range(60):
+        env.step_target(np.array([0.0, 0.0, 0.905]), R_down, -1.0)
+    eef = env.eef_pose()[:3, 3]
+    for d, ok in ((0.0415, False), (0.0430, True)):
+        nut = eef + np.array([0.0, 0.0, -0.04])
+        nut[0] += np.sqrt(d**2 - 0.04**2)
+        assert nut[2] < 0.87
+        assert _square_scene(env, nut, peg_xy=nut[:2]) == ok, f"grip site {d} m from the nut"

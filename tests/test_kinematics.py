@@ -87,7 +87,7 @@ def test_base_pose_and_limits_come_from_the_mjcf(kin: PandaKinematics, mj) -> No
     model, _ = mj
     T_world_base = kin.fk_frames(random_q(kin, 3), ["link0"])["link0"]
     torch.testing.assert_close(T_world_base, kin.T_world_base.expand(3, 4, 4), rtol=0, atol=0)
-    torch.testing.assert_close(kin.T_world_base[:3, 3], torch.tensor([-0.56, 0.0, 0.8], dtype=torch.float64))
+    torch.testing.assert_close(kin.T_world_base[:3, 3], torch.tensor([-0.56, 0.0, 0.912], dtype=torch.float64))
     ranges = np.stack([model.joint(j).range for j in ARM_JOINTS], axis=1)
     np.testing.assert_array_equal(torch.stack((kin.q_min, kin.q_max)).numpy(), ranges)
 

@@ -34,10 +34,11 @@ def nearest_symmetric_yaw(target: float, current: float, period: float) -> float
 
 
 def move_to(env: ManipulationEnv, p: np.ndarray, R: np.ndarray, gripper: float, speed: float,
-            rot_speed: float = 0.15, tol: float = 0.004, max_settle: int = 15) -> Iterator[np.ndarray]:
+            rot_speed: float = 0.06, tol: float = 0.004, max_settle: int = 15) -> Iterator[np.ndarray]:
     """Straight line (position linear, rotation geodesic) from the measured pose to (p, R).
 
-    speed: metres per control step of the commanded way-point; rot_speed: radians per step.
+    speed: metres per control step of the commanded way-point; rot_speed: radians per step (0.06 rad at
+    20 Hz, with the ease-in-out peak of pi/2 times the mean, keeps the wrist under Franka's 2.61 rad/s).
     After the line, keeps commanding (p, R) until the end-effector is within `tol` m (max `max_settle` steps).
     """
     T0 = env.eef_pose()

@@ -13,10 +13,15 @@ import numpy as np
 
 from mgtorch.demos.motion import R_DOWN, hold, move_to, nearest_symmetric_yaw, rot_z, servo_object, yaw_of
 from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.tasks.square import HANDLE_X, PEG_TOP, PEG_Z
 from mgtorch.envs.tasks.stack import HALF_A, HALF_B
 from mgtorch.registry import Registry
 
 OPEN, CLOSE = -1.0, 1.0
+
+
+def _wrap(a: float) -> float:
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
 Script = Callable[[ManipulationEnv, np.random.Generator], Iterator[np.ndarray]]
 SCRIPTS: Registry[Script] = Registry("demonstrator", "no scripted demonstrator for task {name!r}; available: {choices}")
 register_script = SCRIPTS.register
@@ -77,8 +82,36 @@ def stack_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np.
     yield from move_to(env, p + np.array([0, 0, rng.uniform(0.04, 0.08)]), R_place, OPEN, speed)
 
 
-def _wrap(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
+WRIST_MARGIN = 0.35  # rad kept between the planned joint-7 angle and its stops (the estimate below is rough)
+
+
+def _square_wrist_plan(env: ManipulationEnv, nut_yaw: float, peg_yaw: float) -> tuple[float, float]:
+    """Grasp yaw and turn for the nut that keep the wrist (joint 7, +/-2.9 rad) off its stops.
+
+    The hand grasps the handle with the fingers across it, one of two yaws half a turn apart; the nut goes on
+    the peg in one of four yaws (the peg's quarter-turn symmetry), preferably with the handle towards the robot
+    (nut yaw ~ pi), which keeps the far side of the ring within reach, else sideways. With the gripper pointing
+    down, joint 7 turns against the hand's yaw: q7 ~ q7_now - (yaw - yaw_now). Of the feasible pairs, the one
+    with the handle nearest the robot's side, then the smallest wrist excursion.
+    """
+    q7 = float(env.data.qpos[env.arm_qpos[6]])
+    lo, hi = env.model.jnt_range[env.model.joint("joint7").id]
+    yaw_now = yaw_of(env.eef_pose()[:3, :3])
+    best, best_score = None, np.inf
+    for k in range(2):
+        g = yaw_now + _wrap(nut_yaw + k * np.pi - yaw_now)  # the hand turns the short way to the grasp
+        for j in range(4):
+            final = peg_yaw + j * np.pi / 2
+            turn = _wrap(final - nut_yaw)
+            q_grasp, q_end = q7 - (g - yaw_now), q7 - (g + turn - yaw_now)
+            if not all(lo + WRIST_MARGIN < q < hi - WRIST_MARGIN for q in (q_grasp, q_end)):
+                continue
+            score = abs(_wrap(final - np.pi)) + 0.1 * (abs(q_grasp - q7) + abs(turn))
+            if score < best_score:
+                best, best_score = (g, turn), score
+    if best is None:  # cannot happen for a 2.9 rad wrist (some quarter turn is always in range): keep going
+        best = (yaw_now + _wrap(nut_yaw - yaw_now), 0.0)
+    return best
 
 
 @register_script("square")
@@ -87,27 +120,25 @@ def square_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np
     side of the ring within reach), line the ring up with the peg, lower it, let go."""
     speed = rng.uniform(0.012, 0.02)
     TN, TP = env.object_pose("nut"), env.object_pose("peg")
-    nut_yaw = yaw_of(TN[:3, :3])
-    # final nut yaw: aligned with the peg (quarter-turn symmetry) and handle pointing at the robot (yaw ~ pi)
-    final_nut_yaw = nearest_symmetric_yaw(yaw_of(TP[:3, :3]), np.pi, np.pi / 2)
-    turn = _wrap(final_nut_yaw - nut_yaw)
-    # of the two grasps (gripper symmetric under a half turn), the one that ends with the wrist nearer home
-    grasp_yaw = min((_wrap(nut_yaw + k * np.pi) for k in range(2)), key=lambda y: abs(_wrap(y + turn)))
+    grasp_yaw, turn = _square_wrist_plan(env, yaw_of(TN[:3, :3]), yaw_of(TP[:3, :3]))
     R = rot_z(grasp_yaw) @ R_DOWN
-    handle = TN[:3, :3] @ np.array([0.065, 0.0, 0.0]) + TN[:3, 3]
-    yield from _grasp(env, rng, handle + np.array([0, 0, rng.uniform(-0.002, 0.003)]), R, speed)
+    # grasp the handle's outer part: centred on the handle, the 18 mm pads would graze the ring's wall
+    handle = TN[:3, :3] @ np.array([HANDLE_X + 0.01, 0.0, 0.0]) + TN[:3, 3]
+    # the pads reach 8 mm past the grip site: grasp a little above the handle's centre so they stay off the table
+    yield from _grasp(env, rng, handle + np.array([0, 0, rng.uniform(0.006, 0.01)]), R, speed)
     p = env.eef_pose()[:3, 3]
-    yield from move_to(env, p + np.array([0, 0, rng.uniform(0.13, 0.17)]), R, CLOSE, speed)
+    z_top = TP[2, 3] - PEG_Z + PEG_TOP
+    # lift until the ring clears the peg's top by a few centimetres
+    yield from move_to(env, np.array([p[0], p[1], z_top + rng.uniform(0.04, 0.07)]), R, CLOSE, speed)
     yield from _pause(env, rng, CLOSE)
     R_ins = rot_z(grasp_yaw + turn) @ R_DOWN
-    z_top = TP[2, 3] + 0.05
     # carry over the peg and turn, then servo the measured ring centre onto the peg axis while lowering
     hover = z_top + rng.uniform(0.03, 0.05)
     eef, pn = env.eef_pose()[:3, 3], env.object_pose("nut")[:3, 3]
     via = np.array([TP[0, 3], TP[1, 3], hover]) + rng.normal(0, 0.01, 3) * [1, 1, 0]
     # the nut turns with the hand about the grasp point: aim the eef where the turned ring lands on `via`
     yield from move_to(env, via - rot_z(turn) @ (pn - eef), R_ins, CLOSE, speed, tol=0.01)
-    for z_nut, n in ((hover, 12), (z_top + 0.01, 15), (z_top - 0.035, 20)):
+    for z_nut, n in ((hover, 12), (z_top + 0.01, 15), (z_top - rng.uniform(0.04, 0.07), 20)):
         yield from servo_object(env, "nut", np.array([TP[0, 3], TP[1, 3], z_nut]), R_ins, CLOSE, n,
                                 speed * 0.5)
     yield from hold(env, OPEN, int(rng.integers(6, 10)))

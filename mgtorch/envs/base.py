@@ -39,7 +39,7 @@ class EnvConfig:
     variant: str = "D0"
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     control_hz: int = CONTROL_HZ
-    home_noise: float = 0.02  # rad, uniform noise on the home joint angles at reset (robosuite's default)
+    home_noise: float = 0.02  # rad, std of the Gaussian noise on the home joint angles at reset (robosuite's)
     # dynamic scenes: `dynamic` carries the task's perturb_object along a straight horizontal path in a random
     # (seeded) direction at perturb_speed m per control step during control steps [start, end), while nothing
     # holds it (DynaMimicGen's public code: 2.5 mm per step during the first half of a pick)
@@ -130,7 +130,7 @@ class ManipulationEnv:
         self.rng = np.random.default_rng(seed)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        d.qpos[self.arm_qpos] = Q_HOME + self.rng.uniform(-1, 1, 7) * self.cfg.home_noise
+        d.qpos[self.arm_qpos] = Q_HOME + self.rng.normal(0.0, 1.0, 7) * self.cfg.home_noise
         d.qpos[self.finger_qpos] = self.cfg.controller.gripper_open
         self.task.sample_scene(self, self.rng, self.variant)
         angle = self.rng.uniform(0, 2 * np.pi)  # drawn for every mode so perturb does not shift other draws
@@ -138,6 +138,7 @@ class ManipulationEnv:
         mujoco.mj_forward(m, d)
         p, R = self.controller.eef_pose(d)
         self.controller.set_target(d, p, R)
+        self.controller.place_reference(d)
         self.controller.set_gripper(d, -1.0)
         self.last_target = pose_matrix(p, R)
         self.last_gripper = -1.0
@@ -166,7 +167,8 @@ class ManipulationEnv:
         self.last_gripper = gripper
         if self._perturb_body:
             self._perturb()
-        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+        for n in self.controller.advance(self.data, self.n_substeps, self.model.opt.timestep):
+            mujoco.mj_step(self.model, self.data, nstep=n)
         # mj_step leaves positions and contacts at the pre-step state; refresh them so observations, success
         # and the next measured pose see the state that set_state(get_state()) would reproduce
         mujoco.mj_forward(self.model, self.data)

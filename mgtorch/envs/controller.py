@@ -16,7 +16,16 @@ inertia matrix Lambda replaced by a constant), so the closed-loop response is no
 directions; the tracking test in tests/test_controller.py checks the accuracy that matters (5 mm / 0.05 rad).
 
 The null-space term pulls the redundant elbow towards the home posture, projected with the Jacobian's
-pseudo-inverse so that it does not disturb the end-effector; it is updated once per control step.
+pseudo-inverse so that it does not disturb the end-effector; it is updated once per control step and applied by
+seven joint motors, so that MuJoCo clamps the *total* torque on each joint (Cartesian law + null space + gravity
+compensation, `actuatorgravcomp`) to Franka's limits (87 N m joints 1-4, 12 N m joints 5-7, `actuatorfrcrange`
+in panda.xml) at every physics step.
+
+Reference rate limit. A target is where the hand should go; the frame the law measures against (the mocap
+reference) moves towards it at no more than `max_ref_speed` (m/s) and `max_ref_rot_speed` (rad/s), updated every
+`ref_substeps` physics steps, as Franka's own motion generator rate-limits Cartesian commands. Without it a
+rotation of 0.5 rad in one 50 ms step (a saturated action) spins the wrist at up to 1.8x joint 7's 2.61 rad/s.
+Targets within the limit (nearly every step of a demonstration) are applied at once, exactly as before.
 
 Actions (robosuite OSC_POSE convention, delta mode): a[0:3] in [-1, 1] scaled by `max_dpos` metres, a[3:6] in
 [-1, 1] scaled by `max_drot` radians (axis-angle, world frame), applied to the *measured* end-effector pose:
@@ -26,6 +35,7 @@ a[6] is the gripper: -1 open, +1 closed (continuous values interpolate the finge
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import mujoco
@@ -48,13 +58,21 @@ class ControllerConfig:
     max_drot: float = 0.5  # rad per control step at |a| = 1
     kp_null: float = 10.0  # N m/rad towards the home posture, projected into the null space
     gripper_open: float = 0.04  # finger opening (m, each finger) for a = -1
+    # reference rate limit: Franka's Cartesian limit is 1.7 m/s and 2.5 rad/s; 2.0 rad/s because joint 7 turns
+    # about 1.25x as fast as the hand's yaw about the gripper axis near the home posture (2.61 / 1.25)
+    max_ref_speed: float = 1.7  # m/s
+    max_ref_rot_speed: float = 2.0  # rad/s
+    ref_substeps: int = 5  # physics steps between reference updates while the limit binds (100 Hz at 500 Hz)
 
     def __post_init__(self) -> None:
-        for name in ("kp_pos", "kd_pos", "kp_rot", "kd_rot", "max_force", "max_torque", "max_dpos", "max_drot"):
+        for name in ("kp_pos", "kd_pos", "kp_rot", "kd_rot", "max_force", "max_torque", "max_dpos", "max_drot",
+                     "max_ref_speed", "max_ref_rot_speed"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"controller.{name} must be > 0, got {getattr(self, name)}")
         if self.kp_null < 0:
             raise ConfigError(f"controller.kp_null must be >= 0, got {self.kp_null}")
+        if self.ref_substeps < 1:
+            raise ConfigError(f"controller.ref_substeps must be >= 1, got {self.ref_substeps}")
         if not 0 < self.gripper_open <= 0.04:
             raise ConfigError(f"controller.gripper_open must be in (0, 0.04] m, got {self.gripper_open}")
 
@@ -78,6 +96,7 @@ def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
 
 
 ARM_ACTUATORS = ("osc_x", "osc_y", "osc_z", "osc_rx", "osc_ry", "osc_rz")
+NULL_ACTUATORS = tuple(f"null_j{i}" for i in range(1, 8))
 
 
 class OSCController:
@@ -91,11 +110,14 @@ class OSCController:
         self.mocap_id = model.body("target").mocapid[0]
         self.gripper_act = model.actuator("gripper").id
         self.arm_acts = np.array([model.actuator(n).id for n in ARM_ACTUATORS])
+        self.null_acts = np.array([model.actuator(n).id for n in NULL_ACTUATORS])
         self.dof_ids = arm_dof_ids
         self.q_home = q_home.copy()
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
         self._quat = np.zeros(4)
+        self._cmd_pos = np.zeros(3)
+        self._cmd_quat = np.array([1.0, 0.0, 0.0, 0.0])
         self.apply_gains()
 
     def apply_gains(self) -> None:
@@ -127,11 +149,56 @@ class OSCController:
         return np.clip(np.concatenate([dp, rv / self.cfg.max_drot]), -1.0, 1.0)
 
     def set_target(self, data: mujoco.MjData, p_target: np.ndarray, R_target: np.ndarray) -> None:
-        """Move the controller's target frame to (p*, R*) and refresh the null-space torque."""
-        data.mocap_pos[self.mocap_id] = p_target
-        mujoco.mju_mat2Quat(self._quat, np.ascontiguousarray(R_target).ravel())
-        data.mocap_quat[self.mocap_id] = self._quat
+        """Command the target (p*, R*) and refresh the null-space torque; the reference frame the law measures
+        against moves towards it in `advance`. Outside a control step (reset), the reference jumps there."""
+        self._cmd_pos = np.array(p_target, dtype=np.float64)
+        mujoco.mju_mat2Quat(self._quat, np.ascontiguousarray(R_target, dtype=np.float64).ravel())
+        self._cmd_quat = self._quat.copy()
         self._null_space(data)
+
+    def place_reference(self, data: mujoco.MjData) -> None:
+        """Put the reference frame on the commanded target at once."""
+        data.mocap_pos[self.mocap_id] = self._cmd_pos
+        data.mocap_quat[self.mocap_id] = self._cmd_quat
+
+    def advance(self, data: mujoco.MjData, n_substeps: int, timestep: float) -> Iterator[int]:
+        """Move the reference towards the commanded target over one control step of `n_substeps` physics steps.
+
+        Yields the number of physics steps to run next, after placing the reference for them: all of them at
+        once when the target is within the rate limit of the reference, else `ref_substeps` at a time, each
+        chunk moving the reference by at most the limit times the chunk's duration (straight line in position,
+        geodesic in rotation).
+        """
+        c, mid = self.cfg, self.mocap_id
+        dp = self._cmd_pos - data.mocap_pos[mid]
+        dist = float(np.linalg.norm(dp))
+        rv = np.zeros(3)
+        mujoco.mju_subQuat(rv, self._cmd_quat, data.mocap_quat[mid])  # rotation from reference to command
+        angle = float(np.linalg.norm(rv))
+        T = n_substeps * timestep
+        if dist <= c.max_ref_speed * T and angle <= c.max_ref_rot_speed * T:
+            self.place_reference(data)
+            yield n_substeps
+            return
+        done = 0
+        while done < n_substeps:
+            n = min(c.ref_substeps, n_substeps - done)
+            t = n * timestep
+            dp = self._cmd_pos - data.mocap_pos[mid]
+            dist = float(np.linalg.norm(dp))
+            if dist > 0:
+                data.mocap_pos[mid] += dp * min(1.0, c.max_ref_speed * t / dist)
+            mujoco.mju_subQuat(rv, self._cmd_quat, data.mocap_quat[mid])
+            angle = float(np.linalg.norm(rv))
+            if angle > c.max_ref_rot_speed * t:
+                rv *= c.max_ref_rot_speed * t / angle
+                q = data.mocap_quat[mid].copy()
+                mujoco.mju_quatIntegrate(q, rv, 1.0)  # q <- q * exp(rv): rv is in the reference's own frame
+                data.mocap_quat[mid] = q
+            else:
+                data.mocap_quat[mid] = self._cmd_quat
+            yield n
+            done += n
 
     def set_gripper(self, data: mujoco.MjData, g: float) -> None:
         """Gripper command g in [-1 (open), 1 (closed)] -> finger opening."""
@@ -146,4 +213,4 @@ class OSCController:
         q = data.qpos[self.dof_ids]
         tau0 = self.cfg.kp_null * (self.q_home - q)
         # N^T tau0 with N = I - J^+ J and J^+ = J^T (J J^T)^-1: one 6x6 solve instead of an SVD
-        data.qfrc_applied[self.dof_ids] = tau0 - J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), J @ tau0)
+        data.ctrl[self.null_acts] = tau0 - J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), J @ tau0)

@@ -44,6 +44,7 @@ class Task(ABC):
     variants: tuple[str, ...] = ("D0",)
     subtasks: tuple[SubtaskSpec, ...] = ()
     horizon: int = 400  # control steps per episode for rollouts
+    table_z: float = 0.8  # height of the table top (m): robosuite's 0.80, or 0.82 in its pegs arena
     perturb_object: str = ""  # the object `perturb=dynamic` moves (the first subtask's reference object)
     # object -> n: the object looks (and is grasped) the same after turning by 2 pi / n about its own z axis
     # (a cube: 4). Generation then uses, of those n equivalent frames, the one closest to the source's.

@@ -1,6 +1,8 @@
-<!-- Shared scene parts: physics options, table, floor, lights. Table top at z = 0.8 m (robosuite's convention). -->
+<!-- Shared scene parts: physics options, floor, lights, robosuite's cameras. The table is a task's own (its
+     height differs: top at z 0.80 for Stack, 0.82 for Square, as robosuite's arenas build them). -->
 <mujocoinclude>
-  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
+  <!-- robosuite's global options: 500 Hz, elliptic friction cones, impratio 20 -->
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="20"/>
   <size memory="8M"/>
   <visual>
     <global offwidth="640" offheight="480"/>
@@ -10,13 +12,15 @@
     <texture name="grid" type="2d" builtin="checker" rgb1="0.25 0.28 0.32" rgb2="0.3 0.33 0.37" width="256" height="256"/>
     <material name="grid" texture="grid" texrepeat="8 8"/>
     <material name="table" rgba="0.55 0.45 0.35 1"/>
+    <material name="table_legs" rgba="0.35 0.3 0.25 1"/>
   </asset>
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" size="3 3 0.05" material="grid" contype="1" conaffinity="1"/>
-    <geom name="table" type="box" pos="0 0 0.775" size="0.45 0.6 0.025" material="table" contype="1" conaffinity="1"
-          friction="1 0.005 0.0001"/>
-    <camera name="agentview" pos="0.75 0 1.45" xyaxes="0 1 0 -0.5 0 0.866" fovy="45"/>
-    <camera name="frontview" pos="1.4 0 1.3" xyaxes="0 1 0 -0.3 0 0.95" fovy="45"/>
+    <!-- robosuite's table-arena cameras (pos, quat wxyz) -->
+    <camera name="agentview" pos="0.5 0 1.35" quat="0.653 0.271 0.271 0.653" fovy="45"/>
+    <camera name="agentview_full" pos="0.7531 0 1.5195" quat="0.6432 0.2937 0.2937 0.6432" fovy="45"/>
+    <camera name="frontview" pos="1.6 0 1.45" quat="0.56 0.43 0.43 0.56" fovy="45"/>
+    <camera name="birdview" pos="-0.2 0 3.0" quat="0.7071 0 0 0.7071" fovy="45"/>
   </worldbody>
 </mujocoinclude>

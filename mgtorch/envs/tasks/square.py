@@ -1,12 +1,19 @@
 """Square: grasp a square nut by its handle and place it over a square peg (robosuite NutAssemblySquare).
 
-Reset distributions (MimicGen): D0 nut x in (-0.115, -0.11), y in (0.11, 0.225), uniform yaw, peg fixed at
-(0.23, 0.10); D1 nut as D0's area widened and the peg anywhere in x (-0.1, 0.3), y (-0.2, 0.2); D2 nut and peg in
-+/-0.25 m with the peg rotated by [0, pi/2]. Subtasks: grasp the nut (signal `grasp`, object nut), then insert
-(object peg). Success: the nut is down on the peg and released: its centre within 1.2 cm of the peg axis, less
-than 4 cm above the table (the peg is 10 cm tall; robosuite's check is 5 cm) and no finger touches it. The ring
-can only get there by sliding over the peg (6 mm clearance per side), so success requires solving the contact
-problem of the insertion.
+Scene (robosuite's pegs arena, ``square.xml``): table top at z = 0.82; the square peg (0.032 m square, top
+0.13 m above the table) at (0.23, 0.10); the round peg (r 0.02 m) at (0.23, -0.10) in D0 only (MimicGen's D1/D2
+move it out of the scene); the nut's hole is 0.0455 m square (6.75 mm of clearance per side).
+
+Reset distributions (MimicGen's Square_D0/D1/D2, about the table centre): D0 nut x in (-0.115, -0.11), y in
+(0.11, 0.225), pegs fixed; D1 nut x in (-0.115, 0.115), y in (-0.255, 0.255), the peg x in (-0.1, 0.3),
+y in (-0.2, 0.2); D2 nut and peg in +/-0.25 m and the peg turned by (0, pi/2). The nut's yaw is uniform in
+(0, 2 pi). In D1/D2 the peg is drawn first and the nut is redrawn until its placement disc (r 0.11 m) clears the
+peg's (0.0226 m). The nut starts resting on the table (robosuite drops it from 6 cm).
+
+Subtasks: grasp the nut (signal `grasp`, object nut), then insert (object peg). Success (robosuite's
+`on_peg` plus its release check): the nut's centre within 0.03 m of the peg's axis in x and y, below
+z = 0.87, and the grip site more than 0.0424 m from the nut's centre (1 - tanh(10 d) < 0.6). The ring can only
+get below 0.87 there by sliding over the peg, so success requires solving the contact problem of the insertion.
 """
 
 from __future__ import annotations
@@ -17,11 +24,29 @@ import numpy as np
 
 from mgtorch.envs.registry import register_task
 from mgtorch.envs.task import SubtaskSpec, Task
-from mgtorch.envs.tasks.stack import TABLE_Z, place_free_body, pose_obs
+from mgtorch.envs.tasks.stack import place_free_body, pose_obs, sample_clear_of
 
-NUT_HALF_HEIGHT = 0.008
-PEG_HALF_HEIGHT = 0.05
+TABLE_Z = 0.82
+NUT_HALF_HEIGHT = 0.01
+PEG_Z = 0.85  # peg body centre; the 0.2 m peg spans z 0.75 .. 0.95
+PEG_TOP = PEG_Z + 0.1
 PEG_D0 = np.array([0.23, 0.10])
+ROUND_PEG_D0 = np.array([0.23, -0.10])
+ROUND_PEG_AWAY = np.array([-10.0, 0.0])  # MimicGen's D1/D2 move the round peg out of the scene
+NUT_RADIUS, PEG_RADIUS, ROUND_PEG_RADIUS = 0.11, float(np.hypot(0.016, 0.016)), 0.02  # placement discs
+HANDLE_X = 0.054  # handle centre in the nut frame
+ON_PEG_XY, ON_PEG_Z, RELEASE_DIST = 0.03, TABLE_Z + 0.05, 0.0424
+RANGES = {  # variant -> (nut x range, nut y range, peg x range, peg y range, peg yaw range), about (0, 0)
+    "D0": ((-0.115, -0.11), (0.11, 0.225), None, None, None),
+    "D1": ((-0.115, 0.115), (-0.255, 0.255), (-0.1, 0.3), (-0.2, 0.2), (0.0, 0.0)),
+    "D2": ((-0.25, 0.25), (-0.25, 0.25), (-0.25, 0.25), (-0.25, 0.25), (0.0, np.pi / 2)),
+}
+
+
+def _set_fixture(env, body: str, xy: np.ndarray, yaw: float = 0.0) -> None:
+    mid = env.model.body(body).mocapid[0]
+    env.data.mocap_pos[mid] = (xy[0], xy[1], PEG_Z)
+    env.data.mocap_quat[mid] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
 
 
 @register_task("square")
@@ -35,27 +60,21 @@ class Square(Task):
     )
     perturb_object = "nut"
     symmetries = {"peg": 4}  # noqa: RUF012  (a square peg takes the nut in four orientations; the nut has a handle)
-    horizon = 500
+    horizon = 400  # MimicGen's evaluation horizon for Square
+    table_z = TABLE_Z
 
     def sample_scene(self, env, rng: np.random.Generator, variant: str) -> None:
-        peg_yaw = 0.0
-        if variant == "D0":
-            nut = np.array([rng.uniform(-0.115, -0.11), rng.uniform(0.11, 0.225)])
-            peg = PEG_D0.copy()
+        nx, ny, px, py, pyaw = RANGES[variant]
+        if px is None:
+            peg, peg_yaw, round_peg = PEG_D0.copy(), 0.0, ROUND_PEG_D0
+            nut = np.array([rng.uniform(*nx), rng.uniform(*ny)])
         else:
-            while True:
-                if variant == "D1":
-                    nut = np.array([rng.uniform(-0.2, 0.0), rng.uniform(-0.225, 0.225)])
-                    peg = np.array([rng.uniform(-0.1, 0.3), rng.uniform(-0.2, 0.2)])
-                else:
-                    nut, peg = rng.uniform(-0.25, 0.25, 2), rng.uniform(-0.25, 0.25, 2)
-                    peg_yaw = rng.uniform(0, np.pi / 2)
-                if np.linalg.norm(nut - peg) > 0.15:  # nut with handle must not overlap the peg
-                    break
+            peg, peg_yaw, round_peg = np.array([rng.uniform(*px), rng.uniform(*py)]), rng.uniform(*pyaw), ROUND_PEG_AWAY
+            nut = sample_clear_of(rng, lambda: np.array([rng.uniform(*nx), rng.uniform(*ny)]),
+                                  [(peg, NUT_RADIUS + PEG_RADIUS), (round_peg, NUT_RADIUS + ROUND_PEG_RADIUS)])
         place_free_body(env, "nut", nut, TABLE_Z + NUT_HALF_HEIGHT, rng.uniform(0, 2 * np.pi))
-        mid = env.model.body("peg").mocapid[0]
-        env.data.mocap_pos[mid] = (peg[0], peg[1], TABLE_Z + PEG_HALF_HEIGHT)
-        env.data.mocap_quat[mid] = (np.cos(peg_yaw / 2), 0.0, 0.0, np.sin(peg_yaw / 2))
+        _set_fixture(env, "peg", peg, peg_yaw)
+        _set_fixture(env, "round_peg", round_peg)
 
     def subtask_signals(self, env) -> dict[str, bool]:
         return {"grasp": env.is_grasping("nut")}
@@ -63,10 +82,8 @@ class Square(Task):
     def is_success(self, env) -> bool:
         pn = env.data.xpos[env.body_ids["nut"]]
         pp = env.data.xpos[env.body_ids["peg"]]
-        if not (np.linalg.norm(pn[:2] - pp[:2]) < 0.012 and pn[2] < TABLE_Z + 0.04):
-            return False
-        nut_geoms = tuple(np.flatnonzero(env.model.geom_bodyid == env.body_ids["nut"]))
-        return not env.contacts_between(env.pad_geoms, nut_geoms)
+        on_peg = abs(pn[0] - pp[0]) < ON_PEG_XY and abs(pn[1] - pp[1]) < ON_PEG_XY and pn[2] < ON_PEG_Z
+        return bool(on_peg and np.linalg.norm(env.data.site_xpos[env.site_id] - pn) > RELEASE_DIST)
 
     def object_obs(self, env) -> np.ndarray:
         pn, qn = pose_obs(env, "nut")

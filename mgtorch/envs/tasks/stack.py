@@ -1,8 +1,11 @@
 """Stack: pick cube A (red, 4 cm) and place it on cube B (green, 5 cm).
 
 Reset distribution (MimicGen, robosuite Stack): both cubes uniform in a square of half-width 0.08 m (D0) or
-0.20 m (D1) around the table centre, uniform yaw, no overlap. Subtasks: grasp A (signal `grasp`, object A), then
-place on B (object B). Success: A rests on B (in contact, centred above it) and the gripper has let go.
+0.20 m (D1) around the table centre, uniform yaw; A is drawn first, then B is redrawn until their footprint
+discs (robosuite's horizontal radii 0.0283 and 0.0354 m) do not overlap. The cubes start resting on the table
+(robosuite spawns them 1 cm above it to fall). Subtasks: grasp A (signal `grasp`, object A), then place on B
+(object B). Success (robosuite's `_check_success`): A is not grasped (not both finger pads on it), A's centre is
+above z = 0.84 and A touches B.
 """
 
 from __future__ import annotations
@@ -16,7 +19,9 @@ from mgtorch.envs.task import SubtaskSpec, Task
 
 TABLE_Z = 0.8
 HALF_A, HALF_B = 0.02, 0.025
+RADIUS_A, RADIUS_B = HALF_A * np.sqrt(2), HALF_B * np.sqrt(2)  # robosuite's horizontal radii (0.0283, 0.0354)
 RANGES = {"D0": 0.08, "D1": 0.20}
+MAX_PLACEMENT_TRIES = 5000  # robosuite's placement sampler gives up after this many draws
 IDENTITY_WXYZ = np.array([1.0, 0.0, 0.0, 0.0])
 
 
@@ -27,6 +32,16 @@ def place_free_body(env, body: str, xy: np.ndarray, z: float, yaw: float) -> Non
     env.data.qpos[adr:adr + 3] = (xy[0], xy[1], z)
     env.data.qpos[adr + 3:adr + 7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
     env.data.qvel[env.model.jnt_dofadr[jid]:env.model.jnt_dofadr[jid] + 6] = 0.0
+
+
+def sample_clear_of(rng: np.random.Generator, draw, others: list[tuple[np.ndarray, float]]) -> np.ndarray:
+    """robosuite's `ensure_valid_placement`: redraw `draw()` (an xy [2]) until its distance to every (xy, d) in
+    `others` exceeds d (the sum of the two footprint radii); a scene where that fails 5000 times is an error."""
+    for _ in range(MAX_PLACEMENT_TRIES):
+        xy = draw()
+        if all(np.linalg.norm(xy - o) > d for o, d in others):
+            return xy
+    raise RuntimeError(f"no valid placement in {MAX_PLACEMENT_TRIES} draws (robosuite's sampler raises too)")
 
 
 def pose_obs(env, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -49,27 +64,24 @@ class Stack(Task):
     perturb_object = "cubeA"
     symmetries = {"cubeA": 4, "cubeB": 4}  # noqa: RUF012
     horizon = 400
+    table_z = TABLE_Z
 
     def sample_scene(self, env, rng: np.random.Generator, variant: str) -> None:
         r = RANGES[variant]
-        while True:  # rejection-sample non-overlapping footprints (robosuite's placement sampler)
-            a, b = rng.uniform(-r, r, 2), rng.uniform(-r, r, 2)
-            if np.linalg.norm(a - b) > (HALF_A + HALF_B) * np.sqrt(2) + 0.01:
-                break
-        place_free_body(env, "cubeA", a, TABLE_Z + HALF_A, rng.uniform(0, 2 * np.pi))
+        a, yaw_a = rng.uniform(-r, r, 2), rng.uniform(0, 2 * np.pi)
+        b = sample_clear_of(rng, lambda: rng.uniform(-r, r, 2), [(a, RADIUS_A + RADIUS_B)])
+        place_free_body(env, "cubeA", a, TABLE_Z + HALF_A, yaw_a)
         place_free_body(env, "cubeB", b, TABLE_Z + HALF_B, rng.uniform(0, 2 * np.pi))
 
     def subtask_signals(self, env) -> dict[str, bool]:
         return {"grasp": env.is_grasping("cubeA")}
 
     def is_success(self, env) -> bool:
-        pa, pb = env.data.xpos[env.body_ids["cubeA"]], env.data.xpos[env.body_ids["cubeB"]]
-        above = abs(pa[2] - pb[2] - (HALF_A + HALF_B)) < 0.01 and np.linalg.norm(pa[:2] - pb[:2]) < HALF_B
-        if not above:
+        if env.data.xpos[env.body_ids["cubeA"]][2] <= TABLE_Z + 0.04:
             return False
         ga = tuple(np.flatnonzero(env.model.geom_bodyid == env.body_ids["cubeA"]))
         gb = tuple(np.flatnonzero(env.model.geom_bodyid == env.body_ids["cubeB"]))
-        return env.contacts_between(ga, gb) and not env.contacts_between(env.pad_geoms, ga)
+        return env.contacts_between(ga, gb) and not env.is_grasping("cubeA")
 
     def object_obs(self, env) -> np.ndarray:
         pa, qa = pose_obs(env, "cubeA")
