@@ -92,6 +92,11 @@ class GenerateConfig:
     keep_failed: bool = False
     resume: bool = False
     progress: bool = True
+    # re-simulate every kept demo and measure joint speeds, torques, limit violations, penetration and table forces
+    # at every physics step into stats.json (mgtorch/datagen/validity.py). It simulates the kept demos a second
+    # time, one physics step at a time: Stack D0 generation took 1.7-1.9x the CPU time. false: not measured
+    # (`python -m mgtorch.datagen.validity <out>/demo.hdf5` gives the same numbers from the file later)
+    physical_validity: bool = True
 
     def __post_init__(self) -> None:
         checks = {

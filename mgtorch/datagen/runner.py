@@ -4,6 +4,9 @@ Determinism: attempt a always uses the scene seed and random stream derived from
 consumed in attempt order, so `workers=N` writes exactly what one process writes for the same seed.
 Resume: every consumed attempt updates `progress.json` (atomic rename) after the demo files are flushed;
 `resume=true` continues from there, so a killed run neither loses nor duplicates a demo.
+Physical validity (`physical_validity=true`): each kept demo is re-simulated in its worker right after it succeeds
+and measured at every physics step (mgtorch/datagen/validity.py); progress.json holds the sums and maxima of the
+demos counted so far, and a resumed run measures from the file any kept demo they do not cover.
 """
 
 from __future__ import annotations
@@ -22,11 +25,12 @@ import torch
 from tqdm import tqdm
 
 from mgtorch.adapt.base import get_adapter
-from mgtorch.data.robomimic_io import DatasetWriter, Episode, list_demos
+from mgtorch.data.robomimic_io import DatasetWriter, Episode, list_demos, read_episode
 from mgtorch.datagen.config import GenerateConfig
 from mgtorch.datagen.generator import generate_attempt
 from mgtorch.datagen.selection import get_selection
 from mgtorch.datagen.source import load_source_demos
+from mgtorch.datagen.validity import PhysicalValidity, measure_demo
 from mgtorch.demos.record import record_source_demos
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.registry import get_task
@@ -42,6 +46,12 @@ class Progress:
     subtask_failures: dict[str, int] = field(default_factory=dict)
     lengths: list[int] = field(default_factory=list)
     wall_time: float = 0.0
+    # of the first physical_validity.num_demos kept demos (a progress.json from before this field: none)
+    physical_validity: PhysicalValidity = field(default_factory=PhysicalValidity)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.physical_validity, dict):
+            self.physical_validity = PhysicalValidity(**self.physical_validity)
 
 
 def resolve_paths(cfg: GenerateConfig) -> tuple[Path, Path]:
@@ -66,7 +76,8 @@ def _init_worker(cfg: GenerateConfig, source: str) -> None:
     _W.update(cfg=cfg, env=env, sources=load_source_demos(source, env.task), adapter=get_adapter(cfg.adapt.name))
 
 
-def _run_attempt(a: int) -> tuple[int, bool, bool, str | None, list[int], Episode | None, int, str]:
+def _run_attempt(a: int) -> tuple[int, bool, bool, str | None, list[int], Episode | None, int, str,
+                                  PhysicalValidity | None]:
     cfg, env = _W["cfg"], _W["env"]
     env.reset(seed=attempt_seed(cfg.seed, a))
     rng = np.random.default_rng([cfg.seed, a, 7])
@@ -78,7 +89,11 @@ def _run_attempt(a: int) -> tuple[int, bool, bool, str | None, list[int], Episod
                                  "src_demo_indices": np.asarray(r.src_demo_indices, dtype=np.int64),
                                  "attempt": a, "failed_subtask": r.failed_subtask or "",
                                  "perturb_dir": env.perturb_dir.copy()})
-    return a, r.success, r.problematic, r.failed_subtask, r.src_demo_indices, ep, r.num_steps, r.error
+    validity = None
+    if r.success and ep is not None and cfg.physical_validity:
+        # re-simulated here, where the episode and a free environment are at hand (the next attempt resets it)
+        validity = measure_demo(env, ep.start_state, ep.actions, ep.states, ep.attrs["perturb_dir"], f"attempt {a}")
+    return a, r.success, r.problematic, r.failed_subtask, r.src_demo_indices, ep, r.num_steps, r.error, validity
 
 
 # --- main side --------------------------------------------------------------------------------------------------
@@ -141,6 +156,8 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
         tmp.write_text(config_yaml)
         os.replace(tmp, out / "config.yaml")
     _reconcile(prog, writer)
+    if cfg.physical_validity:
+        _measure_uncounted(prog, writer, cfg)
     # failed demos already stored by a killed run (appended, progress not yet saved) are not stored twice
     failed_seen = _max_attempt(failed_writer) if failed_writer is not None else -1
     max_attempts = cfg.max_attempts or (20 * cfg.num_demos if cfg.guarantee else cfg.num_demos)
@@ -163,11 +180,13 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
         else:
             _init_worker(cfg, str(source))
         results = _attempts(pool, prog.next_attempt, max_attempts, cfg.workers) if not done() else iter(())
-        for a, success, problematic, failed_subtask, _src, ep, steps, _err in results:
+        for a, success, problematic, failed_subtask, _src, ep, steps, _err, validity in results:
             if success:
                 writer.append(ep)
                 prog.num_success += 1
                 prog.lengths.append(steps)
+                if validity is not None:
+                    prog.physical_validity.merge(validity)
             elif problematic:
                 prog.num_problematic += 1
             else:
@@ -240,6 +259,20 @@ def _reconcile(prog: Progress, writer: DatasetWriter) -> None:
     prog.next_attempt = max(prog.next_attempt, last + 1)
 
 
+def _measure_uncounted(prog: Progress, writer: DatasetWriter, cfg: GenerateConfig) -> None:
+    """Measure the kept demos progress.json's physical validity does not cover yet: those a killed run stored
+    after its last progress save, or all of a run begun with physical_validity=false (or before it existed)."""
+    names = writer.demo_names[prog.physical_validity.num_demos:]
+    if not names:
+        return
+    writer.flush()
+    env = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant, perturb=cfg.task.perturb)
+    for name in names:
+        ep = read_episode(writer.partial_path, name)
+        prog.physical_validity.merge(measure_demo(env, ep.start_state, ep.actions, ep.states,
+                                                  ep.attrs.get("perturb_dir"), f"{writer.partial_path}:{name}"))
+
+
 def _max_attempt(writer: DatasetWriter) -> int:
     import h5py
 
@@ -268,4 +301,6 @@ def _stats(prog: Progress, cfg: GenerateConfig, source: Path, out: Path) -> dict
         "workers": cfg.workers, "seed": cfg.seed,
         "source": str(source), "demo_file": str(out / "demo.hdf5"),
         "num_demos_in_file": len(list_demos(out / "demo.hdf5")) if (out / "demo.hdf5").exists() else 0,
+        # over the kept demos, every physics step (mgtorch/datagen/validity.py); null with physical_validity=false
+        "physical_validity": prog.physical_validity.report() if cfg.physical_validity else None,
     }
