@@ -28,7 +28,6 @@ import argparse
 import json
 import os
 import sys
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -223,15 +222,6 @@ class _Probe:
         return self.out
 
 
-def _physics_chunks(env: ManipulationEnv) -> Iterable[int]:
-    """How `ManipulationEnv.step_target` splits a control step's physics steps: a controller that rate-limits its
-    reference (`OSCController.advance`) moves it between chunks; without one, all at once."""
-    advance = getattr(env.controller, "advance", None)
-    if advance is None:
-        return (env.n_substeps,)
-    return advance(env.data, env.n_substeps, env.model.opt.timestep)
-
-
 def measure_demo(env: ManipulationEnv, initial_state: np.ndarray, actions: np.ndarray, states: np.ndarray,
                  perturb_dir: np.ndarray | None = None, name: str = "demo") -> PhysicalValidity:
     """Re-simulate one demo in `env` and measure every physics step.
@@ -259,8 +249,8 @@ def measure_demo(env: ManipulationEnv, initial_state: np.ndarray, actions: np.nd
         ctrl.set_gripper(d, float(action[6]))
         if env._perturb_body:  # a dynamic scene carries its object, in step_target's order
             env._perturb()
-        k = 0
-        for n in _physics_chunks(env):
+        k = 0  # the controller moves its rate-limited reference between chunks of physics steps
+        for n in ctrl.advance(d, env.n_substeps, env.model.opt.timestep):
             for _ in range(n):
                 probe.step(k)
                 k += 1
