@@ -232,8 +232,8 @@ def measure_demo(env: ManipulationEnv, initial_state: np.ndarray, actions: np.nd
     """
     if np.ndim(states) != 2 or states.shape[1] != env.state_size or len(states) != len(actions):
         raise DatasetError(f"{name}: states {np.shape(states)} and actions {np.shape(actions)} do not fit task "
-                           f"{env.task.name!r} (states [T, {env.state_size}] and T actions): it was recorded with another "
-                           "version of the model; regenerate it with this version to measure it")
+                           f"{env.task.name!r} (states [T, {env.state_size}] and T actions): it was recorded with "
+                           "another version of the model; regenerate it with this version to measure it")
     env.reset_to(initial_state, perturb_dir)
     probe, ctrl, d = _Probe(env), env.controller, env.data
     for t, action in enumerate(np.asarray(actions, dtype=np.float64)):
