@@ -1,4 +1,5 @@
-# python generate.py [task=stack|square] [task.variant=D0|D1|D2] [adapt=transform|replay] [num_demos=N]
+# python generate.py [task=stack|square] [task.variant=D0|D1|D2] [adapt=transform|replay|dmp] [num_demos=N]
+#                    [adapt.frame=object|world (dmp only)]
 #                    [workers=N] [out=DIR] [resume=true] [keep_failed=true] [datagen.<knob>=...]
 # Schema: mgtorch/datagen/config.py (GenerateConfig); unknown keys and out-of-range values fail at start-up.
 defaults:

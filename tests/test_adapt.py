@@ -1,18 +1,22 @@
 """Adaptation methods (mgtorch/adapt/): MimicGen's segment transform against an independent numpy computation
-and its invariant (the end-effector keeps its pose relative to the object), batching, float64 gradcheck, and
-the adapter registry walked name by name.
+and its invariant (the end-effector keeps its pose relative to the object), batching, float64 gradcheck, the
+adapter registry walked name by name, and the `adapt` config group (`adapt.frame` for dmp).
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from mgtorch.adapt.base import ADAPTERS, get_adapter
+from mgtorch.adapt.base import ADAPTERS, adapter_from_config, get_adapter
+from mgtorch.adapt.dmp_adapter import DMPAdapter
 from mgtorch.adapt.transform import SegmentTransform
+from mgtorch.datagen.config import AdaptConfig, GenerateConfig
 from mgtorch.envs.base import ManipulationEnv
-from mgtorch.errors import UnknownNameError
+from mgtorch.errors import ConfigError, UnknownNameError
 from mgtorch.geometry import axis_angle_to_matrix
 
 get_adapter("replay")  # importing the built-in methods fills ADAPTERS before the registry test is collected
@@ -195,3 +199,38 @@ def test_transform_adapter_maps_targets_and_replays_without_object(scene) -> Non
 def test_unknown_adapter_raises() -> None:
     with pytest.raises(UnknownNameError, match="unknown adaptation method 'nope'.*replay.*transform"):
         get_adapter("nope")
+
+
+# ---------------------------------------------------------------------------------------------- config
+
+
+@pytest.mark.parametrize("name", sorted(ADAPTERS))
+def test_every_adapter_builds_from_its_config(name: str) -> None:
+    assert isinstance(adapter_from_config(AdaptConfig(name=name)), ADAPTERS[name])
+
+
+def test_dmp_frame_comes_from_the_config_and_unknown_frames_are_refused() -> None:
+    assert AdaptConfig().frame == "object"
+    for frame in ("object", "world"):
+        adapter = adapter_from_config(AdaptConfig(name="dmp", frame=frame))
+        assert isinstance(adapter, DMPAdapter) and adapter.frame == frame
+    with pytest.raises(ConfigError, match=r"adapt\.frame='sideways'.*\['object', 'world'\]"):
+        AdaptConfig(name="dmp", frame="sideways")
+    with pytest.raises(ConfigError, match=r"adapt\.frame='sideways'"):
+        DMPAdapter(frame="sideways")
+
+
+def test_generate_config_composes_adapt_frame() -> None:
+    """`python generate.py adapt=dmp adapt.frame=...` through Hydra's composition and the typed schema."""
+    from hydra import compose, initialize_config_dir
+
+    import generate  # noqa: F401  (registers the schema, as the entry point does)
+    from mgtorch.cli import to_typed
+
+    conf = str(Path(__file__).resolve().parents[1] / "conf")
+    with initialize_config_dir(config_dir=conf, version_base="1.3"):
+        cfg = to_typed(compose("generate", overrides=["adapt=dmp", "adapt.frame=world"]), GenerateConfig)
+        assert (cfg.adapt.name, cfg.adapt.frame) == ("dmp", "world")
+        assert to_typed(compose("generate", overrides=["adapt=dmp"]), GenerateConfig).adapt.frame == "object"
+        with pytest.raises(ConfigError, match=r"adapt\.frame='sideways'"):
+            to_typed(compose("generate", overrides=["adapt=dmp", "adapt.frame=sideways"]), GenerateConfig)

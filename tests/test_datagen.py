@@ -3,7 +3,8 @@ and one generation attempt (mgtorch/datagen/{source,config,generator}.py; select
 
 Boundaries are checked against hand-made signals, offsets statistically over many draws, and the attempt
 against first principles: replaying a source demo from its own initial state without noise or transit must
-reproduce its controller targets.
+reproduce its controller targets; the transit (MimicGen's waypoints: n poses at k / (n + 1), the segment's
+first pose once, the next transit from the last planned target) against hand-computed interpolation.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import pytest
 from mgtorch.adapt.base import get_adapter
 from mgtorch.data.robomimic_io import list_demos, read_dataset, read_episode, write_dataset
 from mgtorch.datagen.config import DatagenConfig, GenerateConfig
-from mgtorch.datagen.generator import generate_attempt
+from mgtorch.datagen.generator import generate_attempt, transit_poses
 from mgtorch.datagen.source import SourceDemo, load_source_demos, offset_boundaries, subtask_boundaries
 from mgtorch.demos.record import record_source_demos
 from mgtorch.envs.base import ManipulationEnv
@@ -350,3 +351,76 @@ def test_replaying_a_source_on_its_own_scene_reproduces_its_targets(
     actions = r.recorder.episode().actions
     np.testing.assert_allclose(actions[1:], ep.actions[1:], atol=1e-6)
     np.testing.assert_allclose(actions[0], ep.actions[0], atol=1e-3)
+
+
+# ------------------------------------------------------------------------------------------- transit
+
+
+def rodrigues(v: np.ndarray) -> np.ndarray:
+    """exp of a rotation vector, in numpy (independent of mgtorch.geometry)."""
+    t = np.linalg.norm(v)
+    if t < 1e-12:
+        return np.eye(3)
+    k = v / t
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(t) * K + (1.0 - np.cos(t)) * K @ K
+
+
+def rotvec(R: np.ndarray) -> np.ndarray:
+    """log of a rotation (angle below pi), in numpy."""
+    angle = np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    return w * (angle / np.sin(angle)) if angle > 1e-9 else w
+
+
+@pytest.mark.parametrize("n, fixed", [(1, 0), (5, 0), (4, 2), (0, 3), (0, 0)])
+def test_transit_poses_are_n_steps_at_k_over_n_plus_1_then_fixed_copies(n: int, fixed: int) -> None:
+    """Positions at p_from + k / (n + 1) (p_to - p_from) and rotations exp(k / (n + 1) log(R_to R_from^T)) R_from,
+    k = 1..n; then `fixed` copies of T_to. T_to itself is not a transit pose (the segment executes it)."""
+    rng = np.random.default_rng(n + 10 * fixed)
+    T_from, T_to = np.eye(4), np.eye(4)
+    T_from[:3, :3], T_from[:3, 3] = rodrigues(rng.normal(size=3)), rng.normal(size=3)
+    T_to[:3, :3], T_to[:3, 3] = rodrigues(rng.uniform(0.3, 0.9) * rng.normal(size=3)) @ T_from[:3, :3], \
+        rng.normal(size=3)
+    out = transit_poses(T_from, T_to, n, fixed)
+    assert out.shape == (n + fixed, 4, 4)
+    delta = rotvec(T_to[:3, :3] @ T_from[:3, :3].T)
+    for k in range(1, n + 1):
+        a = k / (n + 1)
+        np.testing.assert_allclose(out[k - 1, :3, 3], T_from[:3, 3] + a * (T_to[:3, 3] - T_from[:3, 3]), atol=1e-12)
+        np.testing.assert_allclose(out[k - 1, :3, :3], rodrigues(a * delta) @ T_from[:3, :3], atol=1e-9)
+        assert np.linalg.norm(out[k - 1, :3, 3] - T_to[:3, 3]) > 0.0
+    np.testing.assert_array_equal(out[n:], np.repeat(T_to[None], fixed, axis=0))
+
+
+def test_attempt_sends_the_first_pose_once_and_chains_transits_from_planned_targets(
+        stack_source: Path, stack_env: ManipulationEnv, stack_sources: list[SourceDemo]) -> None:
+    """Per subtask: n transit steps at k / (n + 1), then the segment's poses 0..L-1, n + L steps with no pose
+    sent twice; the second transit starts from the first segment's last planned pose, not the noisy target the
+    controller was given. A replayed source on its own scene (the robot retraces the demo, so nothing is knocked
+    over and no target is clipped), transits without noise: the controller targets they record are the plan."""
+    n = 20
+    src = stack_sources[0]
+    start_state = read_episode(stack_source, src.name).start_state
+    ranges = [[15, 15], [0, 0]]  # a fixed offset: the second transit starts with the cube lifted
+    specs = tuple(SubtaskSpec(s.name, s.object_ref, s.term_signal, (lo, hi), s.holds)
+                  for s, (lo, hi) in zip(stack_env.task.subtasks, ranges, strict=True))
+    bounds = offset_boundaries(src.bounds, specs, np.random.default_rng(0))
+    planned = [src.target_poses[b0:b1] for b0, b1 in bounds]  # replay plans the source's own targets
+    for noise in (0.0, 0.05):
+        cfg = DatagenConfig(num_interpolation_steps=n, subtask_term_offset_range=ranges, stop_on_success=False,
+                            max_steps=10_000, transit_noise=0.0, action_noise=noise, selection="random")
+        stack_env.set_state(start_state)
+        T_start = stack_env.last_target.copy()
+        r = generate_attempt(stack_env, [src], get_adapter("replay"), cfg, np.random.default_rng(5))
+        assert not r.problematic
+        assert np.diff([0, *r.subtask_steps]).tolist() == [n + len(p) for p in planned]
+        sent = r.recorder.episode().datagen_info["target_pose"]
+        starts = [0, *r.subtask_steps[:-1]]
+        for i, (s, T_from) in enumerate(zip(starts, [T_start, planned[0][-1]], strict=True)):
+            expected = transit_poses(T_from, planned[i][0], n)
+            np.testing.assert_allclose(sent[s:s + n], expected, atol=1e-7, err_msg=f"transit {i}, noise {noise}")
+            if noise == 0:  # the segment follows at once: tick 0 is its first pose, tick 1 its second
+                np.testing.assert_allclose(sent[s + n:s + n + 2], planned[i][:2], atol=1e-7)
+        if noise > 0:  # the executed last target is off the plan, so the chained start above is the planned one
+            assert np.linalg.norm(sent[starts[1] - 1, :3, 3] - planned[0][-1][:3, 3]) > 1e-4

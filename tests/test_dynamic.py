@@ -1,5 +1,6 @@
 """DynaMimicGen in generation: the DMP adapter against the segment transform in a static scene (it must
-reproduce it), its goal following an object that moves mid-segment (where the transform cannot), and a small
+reproduce it), its goal following an object that moves mid-segment (where the transform cannot), the two frames
+it may integrate in (`adapt.frame`: object, world) against each other, and a small
 `generate.py adapt=dmp task.perturb=dynamic` run end to end whose demos replay to success in the moving scene.
 """
 
@@ -17,6 +18,7 @@ import pytest
 import torch
 
 from mgtorch.adapt.base import get_adapter
+from mgtorch.adapt.dmp_adapter import CONTROL_DT
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.geometry import axis_angle_to_matrix
 from tests.test_datagen import recorded_source
@@ -98,6 +100,79 @@ def test_dmp_goal_follows_an_object_that_moves_mid_segment(segment) -> None:
     # no jumps: each tick moves at most the source's own step plus the object's
     src_step = np.linalg.norm(np.diff(targets[:, :3, 3], axis=0), axis=1).max()
     assert np.linalg.norm(np.diff(dmp[:, :3, 3], axis=0), axis=1).max() < src_step + np.linalg.norm(shift) / 20 + 1e-3
+
+
+def free_joint_qpos(env: ManipulationEnv, body: str) -> int:
+    return int(env.model.jnt_qposadr[env.model.body(body).jntadr[0]])
+
+
+@pytest.mark.parametrize("frame", ["object", "world"])
+def test_dmp_tick0_is_the_first_pose_and_the_end_is_the_transformed_goal(segment, frame: str) -> None:
+    """Static scene: tick 0 is the plan's first pose (the transit ends there, whatever the controller was last
+    given), and the last tick reaches the transformed source end T_obj_now @ T_obj_src^-1 @ T_src[-1]."""
+    env, targets, T_obj_src, T_obj_now = segment
+    plan = get_adapter("dmp", frame=frame).plan(targets, T_obj_src, T_obj_now, "cubeA")
+    env.last_target = plan.first_target().copy()
+    env.last_target[:3, 3] += [0.004, -0.003, 0.002]  # a noisy executed target: the DMP starts on the plan
+    out = [plan.target(k, env) for k in range(len(plan))]
+    np.testing.assert_allclose(out[0], plan.first_target(), atol=1e-12)
+    np.testing.assert_allclose(plan.first_target(), T_obj_now @ np.linalg.inv(T_obj_src) @ targets[0], atol=1e-12)
+    goal = T_obj_now @ np.linalg.inv(T_obj_src) @ targets[-1]
+    assert np.linalg.norm(out[-1][:3, 3] - goal[:3, 3]) < 2e-3
+    assert rotation_angle(out[-1][:3, :3].T @ goal[:3, :3]) < 0.02
+
+
+def test_world_frame_dmp_bends_towards_a_goal_that_jumps_where_the_object_frame_re_anchors(segment) -> None:
+    """The cube jumps 7.2 cm at tick 15. In the object frame the whole motion moves with it in one tick; in the
+    world frame the spring-damper turns towards the new goal: no tick moves more than the source's own step plus
+    the peak velocity of a critically damped spring answering a goal step D (D omega / e with omega = alpha /
+    (2 tau)), and it still ends on the new goal."""
+    env, targets, T_obj_src, T_obj_now = segment
+    jump = np.array([0.06, -0.04, 0.0])
+    adr = free_joint_qpos(env, "cubeA")
+    snapshot = env.get_state()
+
+    def move(k: int) -> None:
+        if k == 15:
+            env.data.qpos[adr:adr + 3] += jump
+            mujoco.mj_forward(env.model, env.data)
+
+    out = {}
+    for frame in ("object", "world"):
+        env.set_state(snapshot)
+        out[frame] = run_plan(get_adapter("dmp", frame=frame).plan(targets, T_obj_src, T_obj_now, "cubeA"), env,
+                              move)
+    goal = env.object_pose("cubeA") @ np.linalg.inv(T_obj_src) @ targets[-1]
+    src_step = np.linalg.norm(np.diff(targets[:, :3, 3], axis=0), axis=1).max()
+    steps = {f: np.linalg.norm(np.diff(o[:, :3, 3], axis=0), axis=1) for f, o in out.items()}
+    assert steps["object"].max() > 0.9 * np.linalg.norm(jump)  # re-anchored: the jump in one tick
+    cfg = get_adapter("dmp").config
+    tau = (len(targets) - 1) * CONTROL_DT
+    spring = CONTROL_DT * np.linalg.norm(jump) * cfg.alpha / (2 * tau) / np.e
+    assert steps["world"].max() < src_step + spring, (steps["world"].max(), src_step, spring)
+    for frame, tol in (("object", 1e-4), ("world", 2e-3)):
+        assert np.linalg.norm(out[frame][-1, :3, 3] - goal[:3, 3]) < tol, frame
+    # before the jump the two are the same motion (a straight approach: the per-axis scaling leaves it alone)
+    np.testing.assert_allclose(out["world"][:15], out["object"][:15], atol=1e-4)
+
+
+@pytest.mark.parametrize("where", ["at the world origin", "translated, axes parallel to the world's"])
+def test_dmp_frames_coincide_when_the_object_frame_is_the_world_frame(segment, where: str) -> None:
+    """With the object's axes those of the world (and the object static), integrating in its frame or in the
+    world's is the same dynamical system, shifted: the targets agree to rounding."""
+    env, targets, _, _ = segment
+    adr = free_joint_qpos(env, "cubeA")
+    p_src, p_now = (np.zeros(3), np.zeros(3)) if where.startswith("at") else \
+        (np.array([0.05, -0.02, 0.82]), np.array([-0.03, 0.06, 0.82]))
+    env.data.qpos[adr:adr + 7] = [*p_now, 1.0, 0.0, 0.0, 0.0]
+    mujoco.mj_forward(env.model, env.data)
+    T_obj_now = env.object_pose("cubeA")
+    T_obj_src = np.eye(4)
+    T_obj_src[:3, 3] = p_src
+    np.testing.assert_allclose(T_obj_now[:3, :3], np.eye(3), atol=1e-12)
+    out = {frame: run_plan(get_adapter("dmp", frame=frame).plan(targets, T_obj_src, T_obj_now, "cubeA"), env)
+           for frame in ("object", "world")}
+    np.testing.assert_allclose(out["world"], out["object"], atol=1e-9)
 
 
 @pytest.mark.slow

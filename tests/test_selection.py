@@ -1,12 +1,21 @@
 """Source selection strategies (mgtorch/datagen/selection.py): the pose distance against hand computation,
-the nearest-neighbour strategies statistically over many draws, and the registry."""
+the nearest-neighbour strategies statistically over many draws, the robot distance against the segment
+transform (T_obj_now @ T_obj_src^-1 @ T_src_start, in the adapters' symmetric frame), and the registry."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from mgtorch.datagen.selection import SELECTION, SelectionContext, get_selection, pose_distance
+from mgtorch.adapt.base import get_adapter
+from mgtorch.datagen.selection import (
+    SELECTION,
+    SelectionContext,
+    get_selection,
+    nearest_symmetric_frame,
+    pose_distance,
+    transformed_start_poses,
+)
 from mgtorch.errors import UnknownNameError
 
 
@@ -54,7 +63,10 @@ def context(strategy: str, nn_k: int, src: np.ndarray, cur: np.ndarray, **kw: fl
     far = np.stack([pose(np.eye(3), [5.0, 5.0, 5.0])] * len(src))  # the pose the strategy must not look at
     if strategy == "nearest_neighbor_object":
         return SelectionContext(src, cur, far, np.eye(4), nn_k=nn_k, **kw)
-    return SelectionContext(far, np.eye(4), src, cur, nn_k=nn_k, **kw)
+    # every source saw the object where it is now: the segment transform is the identity, so the transformed
+    # start poses are `src` themselves
+    obj = pose(rotation([0.3, -1.0, 0.5], 0.7), [0.4, -0.2, 0.8])
+    return SelectionContext(np.stack([obj] * len(src)), obj, src, cur, nn_k=nn_k, **kw)
 
 
 def draw(strategy: str, ctx: SelectionContext, n: int, seed: int = 0) -> np.ndarray:
@@ -95,6 +107,67 @@ def test_nearest_neighbour_weights_rotation(strategy: str) -> None:
     src[0] = pose(rotation([0.0, 0.0, 1.0], 1.0) @ cur[:3, :3], cur[:3, 3] + [0.01, 0.0, 0.0])  # near but turned
     assert set(draw(strategy, context(strategy, 1, src, cur), 20)) == {3}
     assert set(draw(strategy, context(strategy, 1, src, cur, rot_weight=0.0), 20)) == {0}
+
+
+def random_pose(rng: np.random.Generator, scale: float = 0.3) -> np.ndarray:
+    return pose(random_rotation(rng), rng.normal(scale=scale, size=3))
+
+
+def test_robot_distance_measures_the_start_transformed_into_the_current_scene() -> None:
+    """Source 0 starts exactly at the current pose in its own scene, but its object stood 0.3 m away, so its
+    transformed start is 0.3 m off; source 1 starts far away in its own scene and lands exactly on the current pose
+    once transformed. MimicGen's rule picks 1 (the untransformed distance would pick 0)."""
+    rng = np.random.default_rng(3)
+    cur, obj_now = random_pose(rng), random_pose(rng)
+    shift = pose(np.eye(3), [0.3, 0.0, 0.0])
+    eef_1 = random_pose(rng, 1.0)
+    src_obj = [shift @ obj_now, eef_1 @ np.linalg.inv(cur) @ obj_now]  # T_new = obj_now @ src_obj^-1 @ eef
+    src_eef = [cur, eef_1]
+    for _ in range(4):  # distractors at random places
+        src_obj.append(random_pose(rng))
+        src_eef.append(random_pose(rng))
+    ctx = SelectionContext(np.stack(src_obj), obj_now, np.stack(src_eef), cur, nn_k=1)
+    expected = np.stack([obj_now @ np.linalg.inv(o) @ e for o, e in zip(src_obj, src_eef, strict=True)])
+    np.testing.assert_allclose(transformed_start_poses(ctx), expected, atol=1e-12)
+    np.testing.assert_allclose(expected[1], cur, atol=1e-12)
+    assert np.linalg.norm(expected[0][:3, 3] - cur[:3, 3]) > 0.1
+    assert pose_distance(ctx.src_eef_poses, cur, 1.0, 1.0).argmin() == 0  # what the old rule chose
+    assert set(draw("nearest_neighbor_robot_distance", ctx, 20)) == {1}
+    # uniform among the nn_k nearest by the transformed distance
+    d = pose_distance(expected, cur, 1.0, 1.0)
+    ctx.nn_k = 3
+    assert set(draw("nearest_neighbor_robot_distance", ctx, 300)) == set(np.argsort(d)[:3])
+
+
+def test_robot_distance_uses_the_adapters_symmetric_frame() -> None:
+    """Source 0 saw the cube a quarter turn from now and started on the current pose: with 4-fold symmetry the
+    adapter transforms against the equivalent frame that undoes the turn, so its start stays on the current pose;
+    without symmetry the quarter turn swings it away and source 1 (0.05 m off) is the nearer."""
+    rng = np.random.default_rng(4)
+    cur = random_pose(rng)
+    obj_now = pose(rotation([0.0, 0.0, 1.0], 0.4), cur[:3, 3] + [0.1, 0.05, -0.2])
+    quarter = pose(rotation([0.0, 0.0, 1.0], np.pi / 2), np.zeros(3))
+    src_obj = np.stack([obj_now @ quarter, obj_now])
+    src_eef = np.stack([cur, pose(cur[:3, :3], cur[:3, 3] + [0.0, 0.05, 0.0])])
+    for symmetry, chosen in ((4, 0), (1, 1)):
+        ctx = SelectionContext(src_obj, obj_now, src_eef, cur, nn_k=1, symmetry=symmetry)
+        assert set(draw("nearest_neighbor_robot_distance", ctx, 20)) == {chosen}
+    # the start poses are the first targets the transform adapter plans against the generator's frame choice
+    src_obj = np.stack([random_pose(rng) for _ in range(5)])
+    src_eef = np.stack([random_pose(rng) for _ in range(5)])
+    ctx = SelectionContext(src_obj, obj_now, src_eef, cur, symmetry=4)
+    adapter = get_adapter("transform")
+    for j, start in enumerate(transformed_start_poses(ctx)):
+        turn = nearest_symmetric_frame(obj_now, src_obj[j], 4)
+        plan = adapter.plan(src_eef[j:j + 1], src_obj[j], obj_now @ turn, "cube", turn)
+        np.testing.assert_allclose(start, plan.first_target(), atol=1e-12)
+
+
+def test_robot_distance_without_reference_object_is_untransformed() -> None:
+    cur = np.eye(4)
+    ctx = SelectionContext(None, None, candidates(cur), cur, nn_k=1)
+    np.testing.assert_array_equal(transformed_start_poses(ctx), candidates(cur))
+    assert set(draw("nearest_neighbor_robot_distance", ctx, 20)) == {3}
 
 
 def test_nearest_object_without_reference_object_falls_back_to_random() -> None:

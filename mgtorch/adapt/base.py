@@ -8,7 +8,6 @@ passes the environment, so methods that re-target online (DMPs follow a moving o
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -16,6 +15,7 @@ import numpy as np
 from mgtorch.registry import Registry
 
 if TYPE_CHECKING:
+    from mgtorch.datagen.config import AdaptConfig
     from mgtorch.envs.base import ManipulationEnv
 
 
@@ -27,10 +27,12 @@ class SegmentPlan(ABC):
 
     @abstractmethod
     def target(self, k: int, env: ManipulationEnv) -> np.ndarray:
-        """T_world_target [4, 4] for tick k of the segment."""
+        """T_world_target [4, 4] for tick k of the segment; the generator asks for k = 0, 1, ... in order, once
+        each, and tick 0 is `first_target()` (the transit ends there)."""
 
     def first_target(self) -> np.ndarray:
-        """The pose the transit interpolates to (before execution starts)."""
+        """T_world_target [4, 4] of tick 0, known before execution starts: the transit interpolates to it and
+        tick 0 then executes it."""
         raise NotImplementedError
 
 
@@ -57,6 +59,11 @@ class Adapter(ABC):
     object at the source segment's start and in the current scene (None for subtasks without an object).
     """
 
+    @classmethod
+    def from_config(cls, cfg: AdaptConfig) -> Adapter:
+        """The adapter `adapt=` names, built with the fields of `cfg` it uses (none by default)."""
+        return cls()
+
     @abstractmethod
     def plan(self, src_targets: np.ndarray, T_obj_src: np.ndarray | None, T_obj_now: np.ndarray | None,
              object_name: str | None, frame_offset: np.ndarray | None = None) -> SegmentPlan:
@@ -64,7 +71,7 @@ class Adapter(ABC):
         equivalent: T_obj_now is the body pose times it). Methods that re-read the object online apply it."""
 
 
-ADAPTERS: Registry[Callable[..., Adapter]] = Registry("adaptation method")
+ADAPTERS: Registry[type[Adapter]] = Registry("adaptation method")
 register_adapter = ADAPTERS.register
 
 
@@ -80,3 +87,9 @@ def adapter_names() -> list[str]:
 def get_adapter(name: str, **kwargs: object) -> Adapter:
     adapter_names()
     return ADAPTERS.lookup(name)(**kwargs)
+
+
+def adapter_from_config(cfg: AdaptConfig) -> Adapter:
+    """The adapter of a generation config's `adapt` group, with its options (`adapt.frame` for dmp)."""
+    adapter_names()
+    return ADAPTERS.lookup(cfg.name).from_config(cfg)

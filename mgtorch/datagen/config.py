@@ -69,9 +69,21 @@ class TaskConfig:
     perturb: str = "none"
 
 
+# frames adapt=dmp may integrate its DMP in (mgtorch/adapt/dmp_adapter.py)
+DMP_FRAMES = ("object", "world")
+
+
 @dataclass
 class AdaptConfig:
     name: str = "transform"
+    # adapt=dmp only. object: the DMP runs in the reference object's frame and its output follows the object's
+    # current pose (a moving object carries the whole motion along); world: DynaMimicGen's form, the DMP runs in the
+    # world frame towards the goal g(t) = T_obj(t) @ T_obj_src^-1 @ T_src[-1], so a moving goal bends the motion
+    frame: str = "object"
+
+    def __post_init__(self) -> None:
+        if self.frame not in DMP_FRAMES:
+            raise ConfigError(f"adapt.frame={self.frame!r} is not one of {list(DMP_FRAMES)}")
 
 
 @dataclass

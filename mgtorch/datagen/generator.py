@@ -2,6 +2,17 @@
 
 Pure: takes an environment already reset to the new scene and returns the recorded trajectory and its outcome;
 the runner (mgtorch/datagen/runner.py) decides what to store.
+
+Per subtask the robot is sent (MimicGen's waypoint semantics)::
+
+    transit:  n poses at k / (n + 1), k = 1..n, from the transit start to the segment's first pose,
+              then num_fixed_steps copies of that first pose            (noise: datagen.transit_noise)
+    segment:  the plan's poses 0, 1, ..., len - 1                       (noise: datagen.action_noise)
+
+so the first pose is where the interpolation ends and is executed once: n + num_fixed_steps + len steps. The
+next subtask's transit starts from this subtask's last *planned* target (noise-free, as MimicGen's waypoints
+are), not from the noisy target the controller was last given; with `interpolate_from_last_target=false` it
+starts from the measured end-effector pose instead. See docs/differences.md.
 """
 
 from __future__ import annotations
@@ -54,14 +65,28 @@ def _symmetry(env: ManipulationEnv, spec: SubtaskSpec, cfg: DatagenConfig) -> in
     return int(env.task.symmetries.get(spec.object_ref, 1))
 
 
-def _select(env, sources, bounds, i, spec, cfg, rng, T_last) -> int:
+def transit_poses(T_from: np.ndarray, T_to: np.ndarray, num_interpolation_steps: int,
+                  num_fixed_steps: int = 0) -> np.ndarray:
+    """The poses executed before a segment's first pose T_to: [n + f, 4, 4] (T_world_target).
+
+    n = num_interpolation_steps poses at k / (n + 1) of the way from T_from (excluded) to T_to (positions linear,
+    rotations in equal steps about the fixed axis of R_to R_from^T, `interpolate_poses`), then f copies of T_to.
+    T_to itself is not among the n: it is the segment's pose 0, which the segment executes (once) next.
+    """
+    path = interpolate_poses(torch.from_numpy(T_from), torch.from_numpy(T_to), num_interpolation_steps + 2)
+    interior = path.numpy()[1:-1]  # [n, 4, 4]
+    return np.concatenate([interior, np.repeat(T_to[None], num_fixed_steps, axis=0)])
+
+
+def _select(env, sources, bounds, i, spec, cfg, rng, T_start) -> int:
+    """Index of the source for subtask i; T_start [4, 4] is where its transit will start."""
     starts = [b[i][0] for b in bounds]
     ctx = SelectionContext(
         src_object_poses=None if spec.object_ref is None else
         np.stack([s.object_poses[spec.object_ref][st] for s, st in zip(sources, starts, strict=True)]),
         cur_object_pose=None if spec.object_ref is None else env.object_pose(spec.object_ref),
         src_eef_poses=np.stack([s.target_poses[st] for s, st in zip(sources, starts, strict=True)]),
-        cur_eef_pose=T_last, nn_k=cfg.nn_k, pos_weight=cfg.select_pos_weight, rot_weight=cfg.select_rot_weight,
+        cur_eef_pose=T_start, nn_k=cfg.nn_k, pos_weight=cfg.select_pos_weight, rot_weight=cfg.select_rot_weight,
         symmetry=_symmetry(env, spec, cfg))
     return get_selection(cfg.selection)(ctx, rng)
 
@@ -79,12 +104,15 @@ def generate_attempt(env: ManipulationEnv, sources: list[SourceDemo], adapter: A
     failed: str | None = None
     steps = 0
     subtask_steps: list[int] = []
-    T_last = env.last_target.copy() if cfg.interpolate_from_last_target else env.eef_pose()
+    # the pose the next transit starts from: the last *planned* target (noise-free; MimicGen's waypoints), at the
+    # start the commanded pose after reset (the measured pose there, before the objects settle)
+    T_last = env.last_target.copy()
     chosen = -1
     try:
         for i, spec in enumerate(specs):
+            T_start = T_last if cfg.interpolate_from_last_target else env.eef_pose()
             if i == 0 or cfg.select_src_per_subtask:
-                chosen = _select(env, sources, bounds, i, spec, cfg, rng, T_last)
+                chosen = _select(env, sources, bounds, i, spec, cfg, rng, T_start)
             src_idx.append(chosen)
             src = sources[chosen]
             start, end = bounds[chosen][i]
@@ -96,21 +124,16 @@ def generate_attempt(env: ManipulationEnv, sources: list[SourceDemo], adapter: A
                 T_obj_now = T_obj_now @ turn
             plan = adapter.plan(src.target_poses[start:end], T_obj_src, T_obj_now, spec.object_ref, turn)
             grip = src.gripper[start:end, 0]
-            # transit: interpolate from the last target (or measured pose) to the first adapted pose
-            if not cfg.interpolate_from_last_target:
-                T_last = env.eef_pose()
-            transit: list[np.ndarray] = []
-            if cfg.num_interpolation_steps > 0:
-                path = interpolate_poses(torch.from_numpy(T_last), torch.from_numpy(plan.first_target()),
-                                         cfg.num_interpolation_steps + 1).numpy()
-                transit = list(path[1:])
-            transit += [plan.first_target()] * cfg.num_fixed_steps
+            # Transit: the interpolation ends on the plan's first pose, which the loop below executes as tick 0, so it
+            # is sent once and with the segment's noise (not n - 1 poses at k / n, then the first pose twice)
             signal_seen = spec.term_signal is None
-            for T in transit:
+            for T in transit_poses(T_start, plan.first_target(), cfg.num_interpolation_steps,
+                                   cfg.num_fixed_steps):
                 _execute(env, rec, T, grip[0], cfg.transit_noise, rng)
                 steps += 1
             for k in range(len(plan)):
-                T = plan.target(k, env)
+                T = plan.target(k, env)  # closed-loop plans (dmp) read the scene now
+                T_last = T  # planned, before noise: where the next transit starts
                 succ = _execute(env, rec, T, grip[k], cfg.action_noise, rng)
                 steps += 1
                 over = (done.update(succ) and cfg.stop_on_success) or steps >= max_steps
@@ -123,7 +146,6 @@ def generate_attempt(env: ManipulationEnv, sources: list[SourceDemo], adapter: A
                                          subtask_steps)
                 if over:
                     break
-            T_last = env.last_target.copy()
             subtask_steps.append(steps)
             if failed is None and not signal_seen:
                 failed = spec.name

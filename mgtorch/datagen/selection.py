@@ -1,7 +1,10 @@
 """Source segment selection strategies (MimicGen), one registry.
 
 Each strategy returns the index of the source demo to use for a subtask, given the candidates' segment start
-poses and the current scene.
+poses and the current scene. `nearest_neighbor_robot_distance` measures how far the robot would have to travel,
+so it compares the current pose with each segment's first pose *as the adapters map it into the current scene*
+(T_obj_now @ T_obj_src^-1 @ T_src_start, against the same symmetric equivalent frame the adapters use), not with
+the untransformed pose of the source scene.
 """
 
 from __future__ import annotations
@@ -20,8 +23,8 @@ class SelectionContext:
 
     src_object_poses: np.ndarray | None  # [N, 4, 4] reference object at each source segment's start
     cur_object_pose: np.ndarray | None  # [4, 4] reference object now
-    src_eef_poses: np.ndarray  # [N, 4, 4] first target pose of each source segment
-    cur_eef_pose: np.ndarray  # [4, 4]
+    src_eef_poses: np.ndarray  # [N, 4, 4] first target pose of each source segment, in its source scene
+    cur_eef_pose: np.ndarray  # [4, 4] where the transit to the chosen segment will start (the last target)
     nn_k: int = 3
     pos_weight: float = 1.0
     rot_weight: float = 1.0
@@ -57,6 +60,21 @@ def nearest_symmetric_frame(T_cur: np.ndarray, T_ref: np.ndarray, symmetry: int)
     return turns[int(np.argmin(rotation_angles(T_cur[:3, :3] @ turns[:, :3, :3], T_ref[:3, :3])))]
 
 
+def transformed_start_poses(ctx: SelectionContext) -> np.ndarray:
+    """[N, 4, 4]: each candidate's first segment pose mapped into the current scene, T_world_eef.
+
+    T_new = (T_obj_now @ T_k) @ T_obj_src^-1 @ T_src_start, where T_k is the turn of the object's symmetric frames
+    nearest that source's object frame (`nearest_symmetric_frame`, identity without symmetry): the generator hands
+    the adapters exactly this frame, so this is the first pose the chosen segment will really start from. Without a
+    reference object the segment is replayed untransformed, and so are its start poses.
+    """
+    if ctx.src_object_poses is None or ctx.cur_object_pose is None:
+        return ctx.src_eef_poses
+    T_now = np.stack([ctx.cur_object_pose @ nearest_symmetric_frame(ctx.cur_object_pose, T_src, ctx.symmetry)
+                      for T_src in ctx.src_object_poses])  # [N, 4, 4]
+    return T_now @ np.linalg.inv(ctx.src_object_poses) @ ctx.src_eef_poses
+
+
 def pose_distance(src: np.ndarray, cur: np.ndarray, pos_weight: float, rot_weight: float,
                   symmetry: int = 1) -> np.ndarray:
     """w_p * |p_src - p_cur| + w_r * angle(R_src R_cur^T) for src [N, 4, 4], cur [4, 4] -> [N]; with
@@ -89,6 +107,7 @@ def select_nearest_object(ctx: SelectionContext, rng: np.random.Generator) -> in
 
 @register_selection("nearest_neighbor_robot_distance")
 def select_nearest_robot(ctx: SelectionContext, rng: np.random.Generator) -> int:
-    """Uniform among the nn_k sources whose segment starts closest to where the end-effector is now."""
-    d = pose_distance(ctx.src_eef_poses, ctx.cur_eef_pose, ctx.pos_weight, ctx.rot_weight)
+    """Uniform among the nn_k sources whose transformed segment start is closest to where the end-effector's
+    transit starts (the distance it would travel; the end-effector has no symmetry, so plain frames)."""
+    d = pose_distance(transformed_start_poses(ctx), ctx.cur_eef_pose, ctx.pos_weight, ctx.rot_weight)
     return _choose_among_nearest(d, ctx.nn_k, rng)
