@@ -315,3 +315,13 @@ def test_report_names_the_settings_that_differ(baseline: Path, tmp_path: Path) -
     settings = {Path(r["path"]).name: r["setting"] for r in collect([tmp_path])}
     assert settings == {"on": "object_symmetry=true", "off": "object_symmetry=false", "old": "object_symmetry=-"}
     assert [r["setting"] for r in collect([baseline])] == [""]  # a lone run names nothing
+
+
+def test_workers_build_the_configured_adapter(stack_source: Path) -> None:
+    """`adapt.frame` reaches the adapter the generation workers use (not only the config's validation)."""
+    from mgtorch.datagen import runner
+    from mgtorch.datagen.config import AdaptConfig, GenerateConfig
+
+    for frame in ("object", "world"):
+        runner._init_worker(GenerateConfig(adapt=AdaptConfig(name="dmp", frame=frame)), str(stack_source))
+        assert runner._W["adapter"].frame == frame

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mgtorch.adapt.base import get_adapter
+from mgtorch.adapt.base import adapter_from_config
 from mgtorch.data.robomimic_io import DatasetWriter, Episode, list_demos, read_episode
 from mgtorch.datagen.config import GenerateConfig
 from mgtorch.datagen.generator import generate_attempt
@@ -73,7 +73,7 @@ _W: dict = {}
 def _init_worker(cfg: GenerateConfig, source: str) -> None:
     torch.set_num_threads(1)  # attempts are parallel across processes; tiny tensor ops lose to thread hand-offs
     env = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant, perturb=cfg.task.perturb)
-    _W.update(cfg=cfg, env=env, sources=load_source_demos(source, env.task), adapter=get_adapter(cfg.adapt.name))
+    _W.update(cfg=cfg, env=env, sources=load_source_demos(source, env.task), adapter=adapter_from_config(cfg.adapt))
 
 
 def _run_attempt(a: int) -> tuple[int, bool, bool, str | None, list[int], Episode | None, int, str,
@@ -121,7 +121,7 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
     if cfg.workers > 1:
         start_forkserver()  # its torch import overlaps the checks and file set-up below
     task = get_task(cfg.task.name, cfg.task.variant)
-    get_adapter(cfg.adapt.name)  # fail early on an unknown method or strategy, before anything is written
+    adapter_from_config(cfg.adapt)  # fail early on an unknown method or strategy, before anything is written
     get_selection(cfg.datagen.selection)
     if cfg.datagen.subtask_term_offset_range is not None and \
             len(cfg.datagen.subtask_term_offset_range) != len(task.subtasks):
