@@ -1,34 +1,52 @@
-"""Generation throughput: successful demos per minute on Stack D0 with 1 and 2 workers, measured side by side.
+"""Generation throughput: successful demos per minute on Stack D0, and the pipeline's share of raw physics.
 
-    .venv/bin/python bench/generate.py [--num-demos 300] [--workers 1 2] [--num-source-demos 10]
+    .venv/bin/python bench/generate.py [--num-demos 300] [--workers 1 2] [--num-source-demos 10] [--repeats 2]
+                                       [--sections workers share]
 
-One source file is recorded once (scripted demonstrator, D0) and every worker count then runs the same job
+One source file is recorded once (scripted demonstrator, D0) and every run then does the same job
 (`run_generation`, transform adapter, default DatagenConfig, low-dim observations, seed 0) into a fresh out
-folder. The clock runs around the whole `run_generation` call, so it includes loading the sources, the
-worker pool's start-up (forkserver: each worker imports torch and builds its own MuJoCo env) and writing the
-files; the runner's own `wall_time_s` (from just before the pool starts) is printed beside it, and so is its
-`pool_start_s` (the forkserver's start, which imports torch once: a fixed cost of about a second that short runs
-feel), with the rate it would give without it. Because
-attempt a always uses the streams of (seed, a), every worker count writes the same demos, so the runs do the
-same work and their ratio is a pure speed-up. The host is a shared VM whose speed drifts by 10-20% over a minute,
-so the worker counts run in interleaved rounds (`--repeats`) and each keeps its fastest round.
+folder. Because attempt a always uses the streams of (seed, a), every run writes the same demos, so the runs do
+the same work and their ratios are pure speed-ups. The host is a shared VM whose speed drifts by 10-20% over a
+minute, so the runs go in interleaved rounds (`--repeats`) and each setting keeps its fastest round.
+
+workers: demos/min with each worker count (physical validity on, the default). The clock runs around the whole
+`run_generation` call, so it includes loading the sources, the worker pool's start-up (forkserver: each worker
+imports torch and builds its own MuJoCo env) and writing the files; the runner's own `wall_time_s` (from just before
+the pool starts) is printed beside it, and so is its `pool_start_s` (the forkserver's start, which imports torch
+once: a fixed cost of about a second that short runs feel), with the rate it would give without it.
+
+share: one worker, physical validity off and on. The raw-physics ceiling per core is the demos/min a pipeline
+would reach if it cost nothing but MuJoCo's physics: raw mj_step/s of the resting Stack scene in this process
+(measured right before and after the run, averaged) divided by the physics steps a kept demo needs (every
+attempt's control steps x n_substeps plus each reset's settling steps, over the kept demos: the success rate is
+included). The share is the pipeline's demos/min over that ceiling. Physics in an attempt (contacts, a grasped
+cube) costs more per step than the resting scene, so a second ceiling times mj_step from the stored states of
+the kept demos themselves (`--state-demos` of them): the share of that one is what the Python around MuJoCo
+leaves. Validity's cost is the ratio of the two runs' times.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import mujoco
 
+# only what every version of mgtorch has: `--one-run` also runs under a baseline checkout (`--baseline`)
+from mgtorch.data.robomimic_io import list_demos, read_episode
 from mgtorch.datagen.config import GenerateConfig, TaskConfig
 from mgtorch.datagen.runner import run_generation
 from mgtorch.demos.record import record_source_demos
-from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.base import STATE_SPEC, ManipulationEnv
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _physics_rate(steps: int) -> float:
@@ -41,6 +59,23 @@ def _physics_rate(steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def _demo_state_rate(path: Path, num_demos: int) -> float:
+    """Raw mj_step/s from the stored states of the first `num_demos` demos of a file: n_substeps steps from each
+    control step's start state (with the controller's last command in it), on a fresh MjData."""
+    env = ManipulationEnv(task="stack", variant="D0")
+    m, d, n = env.model, mujoco.MjData(env.model), env.n_substeps
+    elapsed, steps = 0.0, 0
+    for name in list_demos(path)[:num_demos]:
+        for state in read_episode(path, name).states:
+            mujoco.mj_setState(m, d, state, STATE_SPEC)
+            mujoco.mj_forward(m, d)
+            t0 = time.perf_counter()
+            mujoco.mj_step(m, d, nstep=n)
+            elapsed += time.perf_counter() - t0
+            steps += n
+    return steps / elapsed
+
+
 def physics_ceiling(workers: int, steps: int = 100_000) -> float:
     """How much faster `workers` processes step raw physics than one, on this host right now: the most any
     pipeline can scale by. (A VM's vCPUs are not always independent: this has read from 1.5x to 2.0x here.)"""
@@ -50,48 +85,34 @@ def physics_ceiling(workers: int, steps: int = 100_000) -> float:
     return many / one
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--num-demos", type=int, default=300, help="successful demos per run")
-    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="worker counts to compare")
-    parser.add_argument("--num-source-demos", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--repeats", type=int, default=2,
-                        help="rounds over the worker counts, interleaved; each count keeps its fastest round")
-    args = parser.parse_args()
+def _config(args: argparse.Namespace, source: Path, out: Path, workers: int, validity: bool = True
+            ) -> GenerateConfig:
+    return GenerateConfig(task=TaskConfig(name="stack", variant="D0"), source=str(source), out=str(out),
+                          num_demos=args.num_demos, workers=workers, seed=args.seed, progress=False,
+                          physical_validity=validity)
 
-    print(f"bench/generate.py: Stack D0, transform, {args.num_demos} demos per run, workers {args.workers}, "
-          f"{os.cpu_count()} CPUs, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
-    with tempfile.TemporaryDirectory(prefix="mgtorch-bench-") as tmp:
-        source = Path(tmp) / "source_stack_D0.hdf5"
-        t0 = time.perf_counter()
-        rec = record_source_demos("stack", "D0", args.num_source_demos, source, seed=args.seed, progress=False)
-        print(f"recorded {rec.num_demos} source demos in {rec.num_attempts} attempts "
-              f"({time.perf_counter() - t0:.1f} s)\n")
 
-        header = (f"{'workers':>7} {'demos':>5} {'attempts':>8} {'success':>7} {'wall s':>7} {'runner s':>8} "
-                  f"{'demos/min':>9} {'attempts/s':>10} {'pool start s':>12} {'demos/min w/o start':>19}")
-        print(header)
-        print("-" * len(header))
-        rows: dict[int, dict] = {}
-        ceilings = []
-        for rnd in range(args.repeats):  # interleaved rounds, so a slow spell of the host hits every count alike
-            ceilings.append(physics_ceiling(max(args.workers)))
-            for w in args.workers:
-                cfg = GenerateConfig(task=TaskConfig(name="stack", variant="D0"), source=str(source),
-                                     out=str(Path(tmp) / f"workers{w}_round{rnd}"), num_demos=args.num_demos,
-                                     workers=w, seed=args.seed, progress=False)
-                t0 = time.perf_counter()
-                stats = run_generation(cfg)
-                wall = time.perf_counter() - t0
-                row = {**stats, "wall": wall, "demos_per_min": stats["num_success"] / wall * 60,
-                       "attempts_per_s": stats["num_attempts"] / wall, "startup": stats["pool_start_s"]}
-                row["steady_demos_per_min"] = stats["num_success"] / max(wall - row["startup"], 1e-9) * 60
-                if w not in rows or wall < rows[w]["wall"]:
-                    rows[w] = row
-                print(f"{w:>7} {row['num_success']:>5} {row['num_attempts']:>8} {row['success_rate']:>7.1%} "
-                      f"{wall:>7.1f} {row['wall_time_s']:>8.1f} {row['demos_per_min']:>9.1f} "
-                      f"{row['attempts_per_s']:>10.2f} {row['startup']:>12.1f} {row['steady_demos_per_min']:>19.1f}")
+def workers_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
+    header = (f"{'workers':>7} {'demos':>5} {'attempts':>8} {'success':>7} {'wall s':>7} {'runner s':>8} "
+              f"{'demos/min':>9} {'attempts/s':>10} {'pool start s':>12} {'demos/min w/o start':>19}")
+    print(header)
+    print("-" * len(header))
+    rows: dict[int, dict] = {}
+    ceilings = []
+    for rnd in range(args.repeats):  # interleaved rounds, so a slow spell of the host hits every count alike
+        ceilings.append(physics_ceiling(max(args.workers)))
+        for w in args.workers:
+            t0 = time.perf_counter()
+            stats = run_generation(_config(args, source, tmp / f"workers{w}_round{rnd}", w))
+            wall = time.perf_counter() - t0
+            row = {**stats, "wall": wall, "demos_per_min": stats["num_success"] / wall * 60,
+                   "attempts_per_s": stats["num_attempts"] / wall, "startup": stats["pool_start_s"]}
+            row["steady_demos_per_min"] = stats["num_success"] / max(wall - row["startup"], 1e-9) * 60
+            if w not in rows or wall < rows[w]["wall"]:
+                rows[w] = row
+            print(f"{w:>7} {row['num_success']:>5} {row['num_attempts']:>8} {row['success_rate']:>7.1%} "
+                  f"{wall:>7.1f} {row['wall_time_s']:>8.1f} {row['demos_per_min']:>9.1f} "
+                  f"{row['attempts_per_s']:>10.2f} {row['startup']:>12.1f} {row['steady_demos_per_min']:>19.1f}")
 
     base = rows[args.workers[0]]
     print(f"\nfastest of {args.repeats} rounds per worker count:")
@@ -109,6 +130,109 @@ def main() -> None:
     print(f"summary: Stack D0 generation {summary}; success rate {base['success_rate']:.1%} over "
           f"{base['num_attempts']} attempts; runs {'identical' if same else 'DIFFER'} in work done; "
           f"pool start-up included")
+
+
+def one_run(spec: dict) -> dict:
+    """One 1-worker generation run in this process between two raw-physics measurements (`--one-run SPEC`)."""
+    before = _physics_rate(spec["physics_steps"])
+    cfg = GenerateConfig(task=TaskConfig(name="stack", variant="D0"), source=spec["source"], out=spec["out"],
+                         num_demos=spec["num_demos"], workers=1, seed=spec["seed"], progress=False,
+                         physical_validity=spec["validity"])
+    t0, c0 = time.perf_counter(), time.process_time()
+    stats = run_generation(cfg)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0  # one process: its CPU time is the job's
+    rate = (before + _physics_rate(spec["physics_steps"])) / 2
+    keys = ("num_success", "num_attempts", "success_rate", "num_control_steps")
+    return {"wall": wall, "cpu": cpu, "rate": rate, **{k: stats.get(k) for k in keys}}
+
+
+def _run_in(code: Path, spec: dict) -> dict:
+    """`one_run(spec)` in a fresh interpreter that imports mgtorch from the checkout `code`."""
+    env = {**os.environ, "PYTHONPATH": str(code)}
+    proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--one-run", json.dumps(spec)],
+                          env=env, cwd=code, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"the run in {code} failed:\n{proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def share_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
+    from mgtorch.envs.base import SETTLE_STEPS  # this checkout's
+
+    n_substeps = ManipulationEnv(task="stack", variant="D0").n_substeps
+    codes = {"this": REPO} | ({"baseline": args.baseline.resolve()} if args.baseline else {})
+    header = (f"{'code':>8} {'validity':>8} {'demos':>5} {'attempts':>8} {'wall s':>7} {'cpu s':>6} "
+              f"{'demos/min':>9} {'mj_step/s':>9} {'ceiling':>7} {'share':>6} {'share cpu':>9}")
+    print(header)
+    print("-" * len(header))
+    rows: dict[tuple[str, bool], dict] = {}
+    physics: dict[bool, int] = {}  # physics steps of the whole job; the same work for every code (checked)
+    for rnd in range(args.repeats):  # interleaved, so a slow spell of the host hits every setting alike
+        for validity in (False, True):
+            for code, path in codes.items():
+                out = tmp / f"share_{code}_validity{int(validity)}_round{rnd}"
+                r = _run_in(path, {"source": str(source), "out": str(out), "num_demos": args.num_demos,
+                                   "seed": args.seed, "validity": validity, "physics_steps": args.physics_steps})
+                if code == "this":
+                    physics[validity] = r["num_control_steps"] * n_substeps + r["num_attempts"] * SETTLE_STEPS
+                r["ceiling"] = r["rate"] * 60 / (physics[validity] / r["num_success"])  # demos/min of physics alone
+                r["demos_per_min"] = r["num_success"] / r["wall"] * 60
+                r["share"] = r["demos_per_min"] / r["ceiling"]
+                r["share_cpu"] = r["num_success"] / r["cpu"] * 60 / r["ceiling"]
+                r["out"] = out
+                if (code, validity) not in rows or r["share"] > rows[code, validity]["share"]:
+                    rows[code, validity] = r
+                print(f"{code:>8} {'on' if validity else 'off':>8} {r['num_success']:>5} {r['num_attempts']:>8} "
+                      f"{r['wall']:>7.1f} {r['cpu']:>6.1f} {r['demos_per_min']:>9.1f} {r['rate']:>9.0f} "
+                      f"{r['ceiling']:>7.0f} {r['share']:>6.1%} {r['share_cpu']:>9.1%}")
+    off = rows["this", False]
+    state_rate = _demo_state_rate(off["out"] / "demo.hdf5", args.state_demos)
+    print(f"\nbest of {args.repeats} rounds per setting; physics steps per kept demo "
+          f"{physics[False] / off['num_success']:.0f} (success rate {off['success_rate']:.1%}); raw mj_step/s of the "
+          f"resting scene {off['rate']:.0f}, from the states of {args.state_demos} kept demos {state_rate:.0f} "
+          f"({state_rate / off['rate']:.2f}x)")
+    for code in codes:
+        on, no = rows[code, True], rows[code, False]
+        print(f"{code}: share of the raw-physics ceiling per core {no['share']:.1%} with validity off, "
+              f"{on['share']:.1%} on (CPU time: {no['share_cpu']:.1%}, {on['share_cpu']:.1%}); against the demos' "
+              f"own physics {no['share'] * no['rate'] / state_rate:.1%}, {on['share'] * on['rate'] / state_rate:.1%}; "
+              f"validity's cost on/off: wall {on['wall'] / no['wall']:.2f}x, CPU {on['cpu'] / no['cpu']:.2f}x")
+    same = len({(r["num_success"], r["num_attempts"]) for r in rows.values()}) == 1
+    summary = "; ".join(f"{code} {rows[code, False]['share']:.1%} off / {rows[code, True]['share']:.1%} on"
+                        for code in codes)
+    print(f"summary: Stack D0, 1 worker, share of the raw-physics ceiling per core (validity off / on): {summary}; "
+          f"runs {'identical' if same else 'DIFFER'} in work done")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--num-demos", type=int, default=300, help="successful demos per run")
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="worker counts to compare")
+    parser.add_argument("--num-source-demos", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=2,
+                        help="interleaved rounds over the settings; each setting keeps its fastest round")
+    parser.add_argument("--sections", nargs="+", choices=("workers", "share"), default=["workers", "share"])
+    parser.add_argument("--physics-steps", type=int, default=100_000, help="raw mj_step calls per rate measurement")
+    parser.add_argument("--state-demos", type=int, default=50, help="kept demos whose states time raw physics")
+    parser.add_argument("--baseline", type=Path, help="share: also run this checkout of mgtorch, side by side")
+    parser.add_argument("--one-run", help=argparse.SUPPRESS)  # JSON spec: one share run in this process
+    args = parser.parse_args()
+    if args.one_run:
+        print(json.dumps(one_run(json.loads(args.one_run))))
+        return
+
+    print(f"bench/generate.py: Stack D0, transform, {args.num_demos} demos per run, workers {args.workers}, "
+          f"{os.cpu_count()} CPUs, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
+    with tempfile.TemporaryDirectory(prefix="mgtorch-bench-") as tmp:
+        source = Path(tmp) / "source_stack_D0.hdf5"
+        t0 = time.perf_counter()
+        rec = record_source_demos("stack", "D0", args.num_source_demos, source, seed=args.seed, progress=False)
+        print(f"recorded {rec.num_demos} source demos in {rec.num_attempts} attempts "
+              f"({time.perf_counter() - t0:.1f} s)")
+        for section in args.sections:
+            print(f"\n[{section}]")
+            (workers_section if section == "workers" else share_section)(args, source, Path(tmp))
 
 
 if __name__ == "__main__":

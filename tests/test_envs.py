@@ -231,6 +231,29 @@ def test_replay_from_recorded_state_matches_original_run() -> None:
     np.testing.assert_array_equal(np.stack(original), np.stack(replay))
 
 
+@pytest.mark.parametrize("task,variant", CASES, ids=IDS)
+def test_a_control_step_refreshes_what_set_state_recomputes(task: str, variant: str) -> None:
+    """After a control step the env recomputes positions, frames and contacts but not the solver's forces (no
+    mj_forward): what it observes is what set_state (with mj_forward) gives for the same state, and a full
+    mj_forward after every step would not change the physics."""
+    env, fresh, forward = make_env(task, variant), make_env(task, variant), make_env(task, variant)
+    env.reset(seed=5)
+    forward.reset(seed=5)
+    for a in np.random.default_rng(6).uniform(-0.6, 0.6, (25, 7)):
+        succ = env.act(a)
+        forward.act(a)
+        mujoco.mj_forward(forward.model, forward.data)
+        np.testing.assert_array_equal(env.get_state(), forward.get_state())
+        fresh.set_state(env.get_state())
+        for name in ("site_xpos", "site_xmat", "xpos", "xquat", "xmat", "cam_xpos", "ten_length"):
+            np.testing.assert_array_equal(getattr(env.data, name), getattr(fresh.data, name), err_msg=name)
+        np.testing.assert_array_equal(env.data.contact.geom, fresh.data.contact.geom)
+        np.testing.assert_array_equal(env.data.contact.dist, fresh.data.contact.dist)
+        assert succ == fresh.is_success()
+        for k, v in env.datagen_info()["subtask_term_signals"].items():
+            assert v == fresh.datagen_info()["subtask_term_signals"][k]
+
+
 def test_set_state_rejects_wrong_shape() -> None:
     env = make_env("stack")
     env.reset(seed=0)

@@ -15,14 +15,18 @@ import numpy as np
 import pytest
 import torch
 
+from mgtorch.adapt.base import adapter_from_config
 from mgtorch.data.robomimic_io import Episode, write_dataset
-from mgtorch.datagen.config import GenerateConfig, TaskConfig
-from mgtorch.datagen.runner import run_generation
+from mgtorch.datagen.config import AdaptConfig, DatagenConfig, GenerateConfig, TaskConfig
+from mgtorch.datagen.generator import generate_attempt
+from mgtorch.datagen.runner import attempt_seed, run_generation
+from mgtorch.datagen.source import load_source_demos
 from mgtorch.datagen.validity import (
     LIMIT_TOLERANCE,
     SPEED_LIMITS,
     TORQUE_LIMITS,
     PhysicalValidity,
+    ValidityProbe,
     main,
     measure_demo,
     measure_file,
@@ -140,6 +144,75 @@ def test_records_merge_and_survive_json() -> None:
     assert total.speed.max_per_joint == np.maximum(a.speed.max_per_joint, b.speed.max_per_joint).tolist()
     assert total.speed.over_any == a.speed.over_any + b.speed.over_any
     assert PhysicalValidity(**json.loads(json.dumps(asdict(total)))) == total
+
+
+class _DirectTableForce:
+    """A monitor around a probe that reads the robot-table normal force right after each step itself (the probe
+    steps such steps again from their stored state to read it)."""
+
+    def __init__(self, env: ManipulationEnv, probe: ValidityProbe) -> None:
+        self.env, self.probe, self.force_max, self.contact_steps = env, probe, 0.0, 0
+        self._force = np.zeros(6)
+
+    def run_steps(self, n: int) -> None:
+        m, d = self.env.model, self.env.data
+        for _ in range(n):
+            self.probe.run_steps(1)
+            pairs = [i for i in range(d.ncon) if self.probe.robot_table[d.contact.geom1[i], d.contact.geom2[i]]]
+            total = 0.0
+            for i in pairs:
+                mujoco.mj_contactForce(m, d, i, self._force)
+                total += self._force[0]
+            if pairs:
+                self.force_max, self.contact_steps = max(self.force_max, total), self.contact_steps + 1
+
+
+def test_table_forces_read_by_stepping_again_are_those_of_the_step() -> None:
+    env = ManipulationEnv(task="stack")
+    env.reset(seed=0)
+    T = env.eef_pose()
+    probe = ValidityProbe(env)
+    direct = env.monitor = _DirectTableForce(env, probe)
+    p = T[:3, 3] + [0.0, 0.2, 0.0]  # beside the cubes, then down into the table
+    for target in [p] * 10 + [p + [0.0, 0.0, -0.35]] * 20:
+        env.step_target(target, T[:3, :3], -1.0)
+    env.monitor = None
+    v = probe.result()
+    assert v.num_steps == 30 * env.n_substeps > ValidityProbe.CAPACITY  # several buffers
+    assert direct.contact_steps > 100 and v.robot_table_contact_steps == direct.contact_steps
+    assert v.robot_table_force_max == direct.force_max > 0
+
+
+@pytest.mark.parametrize(("perturb", "method"), [("none", "transform"), ("dynamic", "dmp")])
+def test_an_attempt_measured_while_it_runs_gives_what_re_simulating_its_demo_gives(demo_file: Path, perturb: str,
+                                                                                    method: str) -> None:
+    """What a worker keeps (a probe on the attempt as it runs) is what `measure_demo` gives for the demo it wrote
+    (what `python -m mgtorch.datagen.validity` computes from the file), and measuring changes nothing."""
+    env = ManipulationEnv(task="stack", perturb=perturb)
+    sources = load_source_demos(demo_file, env.task)
+    probe, replay = ValidityProbe(env), ManipulationEnv(task="stack", perturb=perturb)
+    adapter = adapter_from_config(AdaptConfig(name=method))
+
+    def attempt(a: int, monitor: ValidityProbe | None):
+        env.reset(seed=attempt_seed(0, a))
+        env.monitor = monitor
+        try:
+            return generate_attempt(env, sources, adapter, DatagenConfig(), np.random.default_rng([0, a, 7]))
+        finally:
+            env.monitor = None
+
+    for a in range(6):  # every attempt, kept or not, until one is kept
+        probe.reset()
+        r = attempt(a, probe)
+        during, ep = probe.result(), r.recorder.episode()
+        unmeasured = attempt(a, None).recorder.episode()
+        np.testing.assert_array_equal(ep.states, unmeasured.states)
+        np.testing.assert_array_equal(ep.actions, unmeasured.actions)
+        assert during == measure_demo(replay, ep.start_state, ep.actions, ep.states, env.perturb_dir)
+        assert during.num_demos == 1 and during.num_steps == len(ep.actions) * env.n_substeps
+        if r.success:
+            return
+    pytest.fail("none of 6 attempts was kept")
 
 
 # --- generation and files ------------------------------------------------------------------------------------------

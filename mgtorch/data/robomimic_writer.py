@@ -60,15 +60,37 @@ def _write_array(group: h5py.Group, name: str, arr: np.ndarray, compression: str
     # chunked filters need a non-empty, non-scalar shape
     kwargs = {"compression": compression} if compression and arr.ndim and arr.size else {}
     try:
-        group.create_dataset(name, data=arr, **kwargs)  # h5py creates intermediate groups for "a/b"
+        if not kwargs and arr.ndim and arr.dtype.kind in "biuf" and "/" not in name:
+            _create_plain(group, name, arr)
+        else:
+            group.create_dataset(name, data=arr, **kwargs)  # h5py creates intermediate groups for "a/b"
     except (TypeError, ValueError) as e:
         raise DatasetError(f"cannot store {group.name}/{name} ({e}); use numeric or uint8 arrays") from e
 
 
+def _create_plain(group: h5py.Group, name: str, arr: np.ndarray) -> None:
+    """`group.create_dataset(name, data=arr)` for a numeric array without filters, through h5py's low-level
+    calls: the same dataset (contiguous, no creation times, h5py's type for the dtype) for a third of the
+    Python; a generated demo has about 30 of them."""
+    arr = np.ascontiguousarray(arr)
+    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+    dcpl.set_obj_track_times(False)  # h5py's default
+    dset = h5py.h5d.create(group.id, name.encode(), h5py.h5t.py_create(arr.dtype, logical=1),
+                           h5py.h5s.create_simple(arr.shape), dcpl=dcpl)
+    dset.write(h5py.h5s.ALL, h5py.h5s.ALL, arr)
+
+
 def _write_tree(group: h5py.Group, name: str, arrays: Mapping[str, Any], compression: str | None) -> None:
     sub = group.create_group(name)
+    subgroups: dict[str, h5py.Group] = {}
     for key, value in arrays.items():
-        _write_array(sub, key, np.asarray(value), compression)
+        parent, _, leaf = key.rpartition("/")
+        if parent and "/" not in parent:  # "object_poses/cubeA": one group per prefix, then the plain path
+            if parent not in subgroups:
+                subgroups[parent] = sub.require_group(parent)
+            _write_array(subgroups[parent], leaf, np.asarray(value), compression)
+        else:
+            _write_array(sub, key, np.asarray(value), compression)
 
 
 def _set_attr(obj: h5py.HLObject, key: str, value: Any) -> None:

@@ -104,9 +104,9 @@ class GenerateConfig:
     keep_failed: bool = False
     resume: bool = False
     progress: bool = True
-    # re-simulate every kept demo and measure joint speeds, torques, limit violations, penetration and table forces
-    # at every physics step into stats.json (mgtorch/datagen/validity.py). It simulates the kept demos a second
-    # time, one physics step at a time: Stack D0 generation took 1.7-1.9x the CPU time. false: not measured
+    # measure joint speeds, torques, limit violations, penetration and table forces at every physics step of every
+    # attempt while it runs, and count the kept demos' into stats.json (mgtorch/datagen/validity.py); the physics
+    # then steps one step at a time, with a few copies per step. false: not measured
     # (`python -m mgtorch.datagen.validity <out>/demo.hdf5` gives the same numbers from the file later)
     physical_validity: bool = True
 

@@ -28,6 +28,7 @@ from mgtorch.datagen.selection import SelectionContext, get_selection, nearest_s
 from mgtorch.datagen.source import SourceDemo, offset_boundaries
 from mgtorch.demos.record import EpisodeRecorder, SuccessHold
 from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.controller import clip_unit
 from mgtorch.envs.task import SubtaskSpec
 from mgtorch.errors import SimulationError
 from mgtorch.geometry import interpolate_poses
@@ -73,7 +74,8 @@ def transit_poses(T_from: np.ndarray, T_to: np.ndarray, num_interpolation_steps:
     rotations in equal steps about the fixed axis of R_to R_from^T, `interpolate_poses`), then f copies of T_to.
     T_to itself is not among the n: it is the segment's pose 0, which the segment executes (once) next.
     """
-    path = interpolate_poses(torch.from_numpy(T_from), torch.from_numpy(T_to), num_interpolation_steps + 2)
+    with torch.inference_mode():  # a hundred small ops: skipping autograd's bookkeeping saves a sixth
+        path = interpolate_poses(torch.from_numpy(T_from), torch.from_numpy(T_to), num_interpolation_steps + 2)
     interior = path.numpy()[1:-1]  # [n, 4, 4]
     return np.concatenate([interior, np.repeat(T_to[None], num_fixed_steps, axis=0)])
 
@@ -163,14 +165,15 @@ def _execute(env: ManipulationEnv, rec: EpisodeRecorder | None, T_target: np.nda
              noise: float, rng: np.random.Generator) -> bool:
     """Delta action towards T_target from the measured pose, plus Gaussian noise, clipped; one env step."""
     action = np.empty(7)
-    action[:6] = env.controller.target_to_delta(env.data, T_target[:3, 3], T_target[:3, :3])
+    arm = action[:6]
+    arm[:] = env.controller.target_to_delta(env.data, T_target[:3, 3], T_target[:3, :3])
     if noise > 0:
-        action[:6] += rng.normal(0.0, noise, 6)
-    np.clip(action[:6], -1.0, 1.0, out=action[:6])
+        arm += rng.normal(0.0, noise, 6)
+    clip_unit(arm, out=arm)
     action[6] = gripper
     if rec is not None:
         rec.before_step()
-    _, _, succ, _ = env.step(action)
+    succ = env.act(action)
     if rec is not None:
         rec.after_step(action, succ)
     return succ

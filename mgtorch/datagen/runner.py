@@ -4,9 +4,10 @@ Determinism: attempt a always uses the scene seed and random stream derived from
 consumed in attempt order, so `workers=N` writes exactly what one process writes for the same seed.
 Resume: every consumed attempt updates `progress.json` (atomic rename) after the demo files are flushed;
 `resume=true` continues from there, so a killed run neither loses nor duplicates a demo.
-Physical validity (`physical_validity=true`): each kept demo is re-simulated in its worker right after it succeeds
-and measured at every physics step (mgtorch/datagen/validity.py); progress.json holds the sums and maxima of the
-demos counted so far, and a resumed run measures from the file any kept demo they do not cover.
+Physical validity (`physical_validity=true`): every attempt is measured at every physics step while it runs (a
+`ValidityProbe` on the worker's environment, mgtorch/datagen/validity.py) and the numbers of the kept ones are
+counted; progress.json holds the sums and maxima of the demos counted so far, and a resumed run measures from the
+file (re-simulating) any kept demo they do not cover.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from mgtorch.datagen.config import GenerateConfig
 from mgtorch.datagen.generator import generate_attempt
 from mgtorch.datagen.selection import get_selection
 from mgtorch.datagen.source import load_source_demos
-from mgtorch.datagen.validity import PhysicalValidity, measure_demo
+from mgtorch.datagen.validity import PhysicalValidity, ValidityProbe, measure_demo
 from mgtorch.demos.record import record_source_demos
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.registry import get_task
@@ -45,6 +46,7 @@ class Progress:
     num_problematic: int = 0
     subtask_failures: dict[str, int] = field(default_factory=dict)
     lengths: list[int] = field(default_factory=list)
+    control_steps: int = 0  # of every attempt consumed (kept or not)
     wall_time: float = 0.0
     # of the first physical_validity.num_demos kept demos (a progress.json from before this field: none)
     physical_validity: PhysicalValidity = field(default_factory=PhysicalValidity)
@@ -52,6 +54,10 @@ class Progress:
     def __post_init__(self) -> None:
         if isinstance(self.physical_validity, dict):
             self.physical_validity = PhysicalValidity(**self.physical_validity)
+
+    def record(self) -> dict:
+        """The JSON record `Progress(**record)` reads back; shallow (asdict copies `lengths` at every attempt)."""
+        return {**vars(self), "physical_validity": asdict(self.physical_validity)}
 
 
 def resolve_paths(cfg: GenerateConfig) -> tuple[Path, Path]:
@@ -73,15 +79,22 @@ _W: dict = {}
 def _init_worker(cfg: GenerateConfig, source: str) -> None:
     torch.set_num_threads(1)  # attempts are parallel across processes; tiny tensor ops lose to thread hand-offs
     env = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant, perturb=cfg.task.perturb)
-    _W.update(cfg=cfg, env=env, sources=load_source_demos(source, env.task), adapter=adapter_from_config(cfg.adapt))
+    _W.update(cfg=cfg, env=env, sources=load_source_demos(source, env.task), adapter=adapter_from_config(cfg.adapt),
+              probe=ValidityProbe(env) if cfg.physical_validity else None)
 
 
 def _run_attempt(a: int) -> tuple[int, bool, bool, str | None, list[int], Episode | None, int, str,
                                   PhysicalValidity | None]:
-    cfg, env = _W["cfg"], _W["env"]
+    cfg, env, probe = _W["cfg"], _W["env"], _W["probe"]
     env.reset(seed=attempt_seed(cfg.seed, a))
     rng = np.random.default_rng([cfg.seed, a, 7])
-    r = generate_attempt(env, _W["sources"], _W["adapter"], cfg.datagen, rng, record=True)
+    if probe is not None:  # measured while it runs, rather than simulated again once kept
+        probe.reset()
+        env.monitor = probe
+    try:
+        r = generate_attempt(env, _W["sources"], _W["adapter"], cfg.datagen, rng, record=True)
+    finally:
+        env.monitor = None
     keep = r.success or cfg.keep_failed
     ep = None
     if keep and r.recorder is not None and len(r.recorder) > 0:
@@ -89,17 +102,14 @@ def _run_attempt(a: int) -> tuple[int, bool, bool, str | None, list[int], Episod
                                  "src_demo_indices": np.asarray(r.src_demo_indices, dtype=np.int64),
                                  "attempt": a, "failed_subtask": r.failed_subtask or "",
                                  "perturb_dir": env.perturb_dir.copy()})
-    validity = None
-    if r.success and ep is not None and cfg.physical_validity:
-        # re-simulated here, where the episode and a free environment are at hand (the next attempt resets it)
-        validity = measure_demo(env, ep.start_state, ep.actions, ep.states, ep.attrs["perturb_dir"], f"attempt {a}")
+    validity = probe.result() if probe is not None and r.success and ep is not None else None
     return a, r.success, r.problematic, r.failed_subtask, r.src_demo_indices, ep, r.num_steps, r.error, validity
 
 
 # --- main side --------------------------------------------------------------------------------------------------
-def _write_json(path: Path, obj: object) -> None:
+def _write_json(path: Path, obj: object, indent: int | None = 2) -> None:
     tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2))
+    tmp.write_text(json.dumps(obj, indent=indent))
     os.replace(tmp, path)
 
 
@@ -196,10 +206,11 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
                 if failed_writer is not None and ep is not None and a > failed_seen:
                     failed_writer.append(ep)
             prog.next_attempt = a + 1
+            prog.control_steps += steps
             prog.wall_time = time.perf_counter() - t0
             if failed_writer is not None:
                 failed_writer.flush()
-            _write_json(progress_path, asdict(prog))
+            _write_json(progress_path, prog.record(), indent=None)  # once per attempt: compact
             bar.n = prog.num_success if cfg.guarantee else prog.next_attempt
             rate = prog.num_success / max(prog.wall_time, 1e-9) * 60
             bar.set_postfix(success=prog.num_success, attempts=prog.next_attempt,
@@ -255,6 +266,7 @@ def _reconcile(prog: Progress, writer: DatasetWriter) -> None:
         last = max(int(f[f"data/{n}"].attrs["attempt"]) for n in writer.demo_names)
         lengths = [int(f[f"data/{n}"].attrs["num_samples"]) for n in writer.demo_names[prog.num_success:]]
     prog.lengths += lengths
+    prog.control_steps += sum(lengths)
     prog.num_success = writer.num_demos
     prog.next_attempt = max(prog.next_attempt, last + 1)
 
@@ -295,6 +307,7 @@ def _stats(prog: Progress, cfg: GenerateConfig, source: Path, out: Path) -> dict
         "ep_length_mean": float(lengths.mean()) if len(lengths) else 0.0,
         "ep_length_std": float(lengths.std()) if len(lengths) else 0.0,
         "ep_length_max": int(lengths.max()) if len(lengths) else 0,
+        "num_control_steps": prog.control_steps,  # all attempts' (a resumed run: since progress.json had it)
         "subtask_failures": prog.subtask_failures,
         "wall_time_s": prog.wall_time,
         "demos_per_min": prog.num_success / max(prog.wall_time, 1e-9) * 60,

@@ -1,12 +1,14 @@
-"""Physical validity of recorded motion, measured at every 500 Hz physics step by re-simulating a demo.
+"""Physical validity of recorded motion, measured at every 500 Hz physics step.
 
     python -m mgtorch.datagen.validity data/generated/stack_D0_transform/demo.hdf5 [--demos N] [--out FILE.json]
 
-A demo is restored to its first state and its actions are executed as `ManipulationEnv.step` executes them, but
-the physics steps one at a time so that every step is seen; after each control step the simulated state must equal
-the stored one bit for bit (a `DatasetError` otherwise), so the numbers describe the demo in the file and nothing
-else. One sample per physics step: the state the step starts from (joint positions and speeds) and what MuJoCo
-computed in that step (actuator torques, contacts and their forces).
+A `ValidityProbe` attached to an environment (`env.monitor`) makes its control steps run the physics one step at
+a time and sees every step: the state it starts from (joint positions and speeds) and what MuJoCo computed in it
+(actuator torques, contacts and their forces). Generation attaches one to each attempt and keeps the numbers of
+the attempts it keeps (mgtorch/datagen/runner.py). The command line re-simulates the demos of a file instead: a
+demo is restored to its first state and its actions are executed by `ManipulationEnv.act` with a probe attached;
+after each control step the simulated state must equal the stored one bit for bit (a `DatasetError` otherwise),
+so the numbers describe the demo in the file and nothing else, and they are those generation measured.
 
 What is measured against the Franka Panda's datasheet (arm joints only, named by `ARM_JOINTS`):
 - speed: |qdot| / speed limit;
@@ -35,7 +37,7 @@ import mujoco
 import numpy as np
 
 from mgtorch.data.robomimic_format import _data_group, _load_env_args, _open, _sorted_demos
-from mgtorch.envs.base import ARM_JOINTS, ManipulationEnv
+from mgtorch.envs.base import ARM_JOINTS, STATE_SPEC, ManipulationEnv
 from mgtorch.envs.registry import task_names
 from mgtorch.errors import ConfigError, DatasetError, MGTorchError
 
@@ -125,14 +127,22 @@ class PhysicalValidity:
         return out
 
 
-class _Probe:
-    """Steps the physics one step at a time, keeping what each step starts from and computes in buffers of one
-    control step's K steps; `flush` reduces them into running maxima and counts. The work per physics step is
-    a few array copies: it runs 500 times per simulated second, beside an mj_step of 20-30 us."""
+class ValidityProbe:
+    """A `PhysicsMonitor` (attach it as `env.monitor`) that measures every physics step it sees.
+
+    Per step it copies what the step starts from (the integration state) and what MuJoCo computed in it
+    (actuator torques, contact distances and geoms) into buffers of `CAPACITY` steps, and reduces a full buffer
+    into running maxima and counts with a few array operations: four copies per step, beside an mj_step of about
+    20 us. The rare steps in which the robot touches the table are stepped again from their stored state
+    on a scratch MjData to read the contact forces (the step replays bit for bit), so no step pays for that
+    search. `reset` starts a new demo; `result` gives its measurements.
+    """
+
+    CAPACITY = 256  # physics steps per buffer (about 10 control steps)
 
     def __init__(self, env: ManipulationEnv) -> None:
-        m = env.model
-        self.model, self.data, self.dofs, self.qadr = m, env.data, env.arm_dofs, env.arm_qpos
+        m, d = env.model, env.data
+        self.model, self.data, self.dofs = m, d, env.arm_dofs
         joints = [m.joint(j).id for j in ARM_JOINTS]
         limited = m.jnt_limited[joints].astype(bool)
         self.lo = np.where(limited, m.jnt_range[joints, 0], -np.inf)
@@ -142,80 +152,106 @@ class _Probe:
         robot = np.isin(m.geom_bodyid, [m.body(b).id for b in ROBOT_BODIES])
         table = np.arange(m.ngeom) == m.geom(TABLE_GEOM).id
         self.robot_table = np.outer(robot, table) | np.outer(table, robot)  # [ngeom, ngeom] pair lookup
-        K = env.n_substeps
-        self.qpos, self.qvel = np.zeros((K, m.nq)), np.zeros((K, m.nv))
-        self.tau, self.gravity = np.zeros((K, m.nv)), np.zeros((K, m.nv))
-        self.ncon = np.zeros(K, dtype=np.int64)
-        # contact distances and geoms, row k valid up to ncon[k]; grown on demand
-        self.dist, self.geoms = np.zeros((K, 16)), np.zeros((K, 2, 16), dtype=np.int32)
-        self.robot_table_force = np.zeros(K)  # N, -1: no robot-table contact in that step
+        # columns of the arm's joint positions and speeds in the stored states (STATE_SPEC: time, qpos, qvel, ...)
+        qpos0 = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)
+        self.q_cols, self.v_cols = qpos0 + env.arm_qpos, qpos0 + m.nq + env.arm_dofs
+        n = self.CAPACITY
+        self.states = np.zeros((n, env.state_size))
+        self.tau = np.zeros((n, m.nv))
+        self.gravity = np.zeros((n, m.nv)) if self.gravity_apart.any() else None  # else not needed
+        self.ncon = np.zeros(n, dtype=np.int64)
+        # contact distances and geom pairs, row k valid up to ncon[k]; widened on demand
+        self.width = 32
+        self.dist, self.geoms = np.zeros((n, self.width)), np.zeros((n, self.width, 2), dtype=np.int32)
+        self._scratch: mujoco.MjData | None = None
         self._force = np.zeros(6)
         # views into MjData's fixed buffers, fetched once: each attribute access builds a new array object
-        d = env.data
-        self._qpos, self._qvel, self._qfrc_actuator = d.qpos, d.qvel, d.qfrc_actuator
-        self._qfrc_applied, self._qfrc_gravcomp = d.qfrc_applied, d.qfrc_gravcomp
+        self._qfrc_actuator, self._qfrc_applied, self._qfrc_gravcomp = d.qfrc_actuator, d.qfrc_applied, d.qfrc_gravcomp
+        self.thresholds = np.array([1.0, 1.0, 1.0, LIMIT_TOLERANCE])[:, None, None]
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget what was measured: the next step starts a new demo."""
+        self.k = 0
         # running [4 channels, 7 joints] maxima and counts, in CHANNELS order
         self.max = np.zeros((len(CHANNELS), len(ARM_JOINTS)))
         self.over = np.zeros((len(CHANNELS), len(ARM_JOINTS)), dtype=np.int64)
         self.over_any = np.zeros(len(CHANNELS), dtype=np.int64)
-        self.thresholds = np.array([1.0, 1.0, 1.0, LIMIT_TOLERANCE])[:, None, None]
         self.out = PhysicalValidity(num_demos=1)
 
-    def step(self, k: int) -> None:
-        """One physics step, sampled as step k of the control step."""
-        d = self.data
-        np.copyto(self.qpos[k], self._qpos)
-        np.copyto(self.qvel[k], self._qvel)
-        mujoco.mj_step(self.model, d)
-        # mj_step leaves the forces and contacts it computed at the state the step started from
-        np.add(self._qfrc_actuator, self._qfrc_applied, out=self.tau[k])
-        np.copyto(self.gravity[k], self._qfrc_gravcomp)
-        n = self.ncon[k] = d.ncon
-        self.robot_table_force[k] = -1.0
-        if n:
-            c = d.contact  # the step's contact list, ncon long
-            if n > self.dist.shape[1]:
-                self.dist, self.geoms = np.zeros((len(self.dist), 2 * n)), np.zeros((len(self.dist), 2, 2 * n),
-                                                                                     dtype=np.int32)
-            dist, g1, g2 = c.dist, c.geom1, c.geom2
-            self.dist[k, :n] = dist
-            self.geoms[k, 0, :n] = g1
-            self.geoms[k, 1, :n] = g2
-            pairs = self.robot_table[g1, g2]
-            if np.count_nonzero(pairs):  # rare: the robot touches the table
-                self._robot_table(k, pairs, dist)
+    def run_steps(self, n: int) -> None:
+        m, d, spec = self.model, self.data, STATE_SPEC
+        qfrc_actuator, qfrc_applied, qfrc_gravcomp = self._qfrc_actuator, self._qfrc_applied, self._qfrc_gravcomp
+        for _ in range(n):
+            k = self.k
+            mujoco.mj_getState(m, d, self.states[k], spec)
+            mujoco.mj_step(m, d)
+            # mj_step leaves the forces and contacts it computed at the state the step started from
+            np.add(qfrc_actuator, qfrc_applied, out=self.tau[k])
+            if self.gravity is not None:
+                np.copyto(self.gravity[k], qfrc_gravcomp)
+            ncon = self.ncon[k] = d.ncon
+            if ncon:
+                if ncon > self.width:
+                    self._widen(ncon)
+                c = d.contact  # the step's contact list, ncon long
+                self.dist[k, :ncon] = c.dist
+                self.geoms[k, :ncon] = c.geom
+            self.k = k + 1
+            if self.k == self.CAPACITY:
+                self._flush()
 
-    def _robot_table(self, k: int, pairs: np.ndarray, dist: np.ndarray) -> None:
-        total = 0.0
-        for i in np.flatnonzero(pairs):
-            mujoco.mj_contactForce(self.model, self.data, int(i), self._force)
-            total += self._force[0]  # normal component, in the contact frame
-        self.robot_table_force[k] = total
-        out = self.out
-        out.robot_table_penetration_max = max(out.robot_table_penetration_max, -float(dist[pairs].min()))
+    def _widen(self, n: int) -> None:
+        w = max(2 * self.width, n)
+        dist, geoms = np.zeros((self.CAPACITY, w)), np.zeros((self.CAPACITY, w, 2), dtype=np.int32)
+        dist[:, :self.width], geoms[:, :self.width] = self.dist, self.geoms
+        self.dist, self.geoms, self.width = dist, geoms, w
 
-    def flush(self) -> None:
-        """Account the buffered control step."""
-        q, tau = self.qpos[:, self.qadr], self.tau[:, self.dofs]
-        with_gravity = tau + np.where(self.gravity_apart, self.gravity[:, self.dofs], 0.0)
-        values = np.stack([np.abs(self.qvel[:, self.dofs]) / SPEED_LIMITS, np.abs(tau) / TORQUE_LIMITS,
+    def _flush(self) -> None:
+        """Account the buffered steps."""
+        K, out = self.k, self.out
+        if K == 0:
+            return
+        q, qvel, tau = self.states[:K, self.q_cols], self.states[:K, self.v_cols], self.tau[:K, self.dofs]
+        with_gravity = tau if self.gravity is None else \
+            tau + np.where(self.gravity_apart, self.gravity[:K, self.dofs], 0.0)
+        values = np.stack([np.abs(qvel) / SPEED_LIMITS, np.abs(tau) / TORQUE_LIMITS,
                            np.abs(with_gravity) / TORQUE_LIMITS,
                            np.maximum(np.maximum(self.lo - q, q - self.hi), 0.0)])  # [4, K, 7]
         over = values > self.thresholds
         np.maximum(self.max, values.max(axis=1), out=self.max)
         self.over += over.sum(axis=1)
         self.over_any += over.any(axis=2).sum(axis=1)
-        out = self.out
-        out.num_steps += len(values[0])
-        depth = np.where(np.arange(self.dist.shape[1]) < self.ncon[:, None], -self.dist, 0.0)
-        k, i = np.unravel_index(np.argmax(depth), depth.shape)
+        out.num_steps += K
+        valid = np.arange(self.width) < self.ncon[:K, None]  # [K, width]
+        depth = np.where(valid, -self.dist[:K], 0.0)
+        k, i = np.unravel_index(np.argmax(depth), depth.shape)  # the earliest of the deepest
         if depth[k, i] > out.penetration_max:
             out.penetration_max = float(depth[k, i])
-            out.penetration_max_geoms = [self.model.geom(int(g)).name for g in self.geoms[k, :, i]]
-        out.robot_table_force_max = max(out.robot_table_force_max, float(self.robot_table_force.max()))
-        out.robot_table_contact_steps += int((self.robot_table_force >= 0).sum())
+            out.penetration_max_geoms = [self.model.geom(int(g)).name for g in self.geoms[k, i]]
+        pairs = self.robot_table[self.geoms[:K, :, 0], self.geoms[:K, :, 1]] & valid
+        for k in np.flatnonzero(pairs.any(axis=1)):  # rare: the robot touches the table
+            out.robot_table_force_max = max(out.robot_table_force_max, self._table_force(k, pairs[k]))
+            out.robot_table_penetration_max = max(out.robot_table_penetration_max,
+                                                  -float(self.dist[k][pairs[k]].min()))
+            out.robot_table_contact_steps += 1
+        self.k = 0
+
+    def _table_force(self, k: int, pairs: np.ndarray) -> float:
+        """N, the normal force summed over buffered step k's robot-table contacts (`pairs` [width])."""
+        if self._scratch is None:
+            self._scratch = mujoco.MjData(self.model)
+        mujoco.mj_setState(self.model, self._scratch, self.states[k], STATE_SPEC)
+        mujoco.mj_step(self.model, self._scratch)  # the same step: its contacts and forces, in the same order
+        total = 0.0
+        for i in np.flatnonzero(pairs):
+            mujoco.mj_contactForce(self.model, self._scratch, int(i), self._force)
+            total += self._force[0]  # normal component, in the contact frame
+        return total
 
     def result(self) -> PhysicalValidity:
+        """The measurements of the steps seen since `reset`."""
+        self._flush()
         for i, name in enumerate(CHANNELS):
             setattr(self.out, name, JointChannel([float(x) for x in self.max[i]], [int(x) for x in self.over[i]],
                                                  int(self.over_any[i])))
@@ -235,29 +271,20 @@ def measure_demo(env: ManipulationEnv, initial_state: np.ndarray, actions: np.nd
                            f"{env.task.name!r} (states [T, {env.state_size}] and T actions): it was recorded with "
                            "another version of the model; regenerate it with this version to measure it")
     env.reset_to(initial_state, perturb_dir)
-    probe, ctrl, d = _Probe(env), env.controller, env.data
-    for t, action in enumerate(np.asarray(actions, dtype=np.float64)):
-        state = env.get_state()
-        if not np.array_equal(state, states[t]):
-            raise DatasetError(
-                f"{name}: re-simulating does not reproduce the stored state at step {t} (largest difference "
-                f"{np.abs(state - states[t]).max():.3g}): it was recorded with another model or controller than "
-                "this version's (or the simulation is not deterministic), so re-simulating would measure "
-                "something else; regenerate it with this version")
-        # ManipulationEnv.step, with the physics stepped one step at a time (mj_step's nstep loop is the same)
-        p, R = ctrl.delta_to_target(d, action)
-        ctrl.set_target(d, p, R)
-        ctrl.set_gripper(d, float(action[6]))
-        if env._perturb_body:  # a dynamic scene carries its object, in step_target's order
-            env._perturb()
-        k = 0  # the controller moves its rate-limited reference between chunks of physics steps
-        for n in ctrl.advance(d, env.n_substeps, env.model.opt.timestep):
-            for _ in range(n):
-                probe.step(k)
-                k += 1
-        mujoco.mj_forward(env.model, d)  # as step_target: the next delta is taken from the refreshed pose
-        env.num_steps += 1
-        probe.flush()
+    probe = ValidityProbe(env)
+    env.monitor = probe  # the env's own control step, with the physics stepped one step at a time
+    try:
+        for t, action in enumerate(np.asarray(actions, dtype=np.float64)):
+            state = env.get_state()
+            if not np.array_equal(state, states[t]):
+                raise DatasetError(
+                    f"{name}: re-simulating does not reproduce the stored state at step {t} (largest difference "
+                    f"{np.abs(state - states[t]).max():.3g}): it was recorded with another model or controller than "
+                    "this version's (or the simulation is not deterministic), so re-simulating would measure "
+                    "something else; regenerate it with this version")
+            env.act(action)
+    finally:
+        env.monitor = None
     return probe.result()
 
 

@@ -21,41 +21,57 @@ from mgtorch.errors import ConfigError, SimulationError
 
 
 class EpisodeRecorder:
-    """Accumulates one episode. Call `before_step(env)` then `after_step(env, action, success)` every step."""
+    """Accumulates one episode. Call `before_step()` then `after_step(action, success)` every step.
+
+    Per step it only keeps references to what the environment built (one dict of observations, the poses and
+    signals datagen_info needs); the arrays are stacked once, in `episode`.
+    """
 
     def __init__(self, env: ManipulationEnv) -> None:
         self.env = env
         self.initial_state = env.get_state()
-        self.obs: dict[str, list[np.ndarray]] = {}
         self.states: list[np.ndarray] = []
         self.actions: list[np.ndarray] = []
         self.rewards: list[float] = []
-        self.info: dict[str, list[np.ndarray]] = {}
-        self._pending: dict[str, np.ndarray] = {}
+        self._obs: list[dict[str, np.ndarray]] = []
+        self._eef: list[np.ndarray] = []  # T_world_eef [4, 4] at the start of each step
+        self._objects: list[list[np.ndarray]] = []  # T_world_obj [4, 4] per task object, in task.objects order
+        self._signals: list[dict[str, bool]] = []
+        self._targets: list[np.ndarray] = []  # the controller target each action produced [4, 4]
 
     def __len__(self) -> int:
         return len(self.actions)
 
+    @property
+    def obs(self) -> dict[str, list[np.ndarray]]:
+        """The observations so far, key -> one array per step."""
+        return {k: [o[k] for o in self._obs] for k in (self._obs[0] if self._obs else ())}
+
     def before_step(self) -> None:
         env = self.env
         self.states.append(env.get_state())
-        for k, v in env.observation().items():
-            self.obs.setdefault(k, []).append(v)
-        info = env.datagen_info()
-        self._pending = {"eef_pose": info["eef_pose"]}
-        for name, T in info["object_poses"].items():
-            self._pending[f"object_poses/{name}"] = T
-        for name, v in info["subtask_term_signals"].items():
-            self._pending[f"subtask_term_signals/{name}"] = np.float64(v)
+        self._obs.append(env.observation())
+        self._eef.append(env.eef_pose())
+        self._objects.append([env.object_pose(name) for name in env.task.objects])
+        self._signals.append(env.task.subtask_signals(env))
 
     def after_step(self, action: np.ndarray, success: bool) -> None:
         """Record the action just executed; the controller target it produced becomes `target_pose`."""
-        self.actions.append(np.asarray(action, dtype=np.float64).copy())
+        self.actions.append(np.array(action, dtype=np.float64))
         self.rewards.append(float(success))
-        self._pending["target_pose"] = self.env.last_target.copy()
-        self._pending["gripper_action"] = np.array([action[6]], dtype=np.float64)
-        for k, v in self._pending.items():
-            self.info.setdefault(k, []).append(v)
+        self._targets.append(self.env.last_target.copy())
+
+    def datagen_info(self) -> dict[str, np.ndarray]:
+        """key -> [T, ...]: what `ManipulationEnv.datagen_info` gives at each step's start, and the target and
+        gripper command of its action."""
+        info = {"eef_pose": np.stack(self._eef)}
+        for j, name in enumerate(self.env.task.objects):
+            info[f"object_poses/{name}"] = np.stack([poses[j] for poses in self._objects])
+        for name in self._signals[0]:
+            info[f"subtask_term_signals/{name}"] = np.array([float(s[name]) for s in self._signals])
+        info["target_pose"] = np.stack(self._targets)
+        info["gripper_action"] = np.array([[float(a[6])] for a in self.actions])
+        return info
 
     def episode(self, attrs: dict | None = None) -> Episode:
         T = len(self.actions)
@@ -64,10 +80,10 @@ class EpisodeRecorder:
         return Episode(
             actions=np.stack(self.actions),
             states=np.stack(self.states),
-            obs={k: np.stack(v) for k, v in self.obs.items()},
+            obs={k: np.stack([o[k] for o in self._obs]) for k in self._obs[0]},
             rewards=np.asarray(self.rewards),
             dones=dones,
-            datagen_info={k: np.stack(v) for k, v in self.info.items()},
+            datagen_info=self.datagen_info(),
             attrs=dict(attrs or {}),
             initial_state=self.initial_state,
         )
@@ -104,7 +120,7 @@ def run_actions(env: ManipulationEnv, actions: Iterable[np.ndarray], max_steps: 
         if len(rec) >= max_steps:
             break
         rec.before_step()
-        _, _, succ, _ = env.step(action)
+        succ = env.act(action)
         rec.after_step(action, succ)
         if done.update(succ) and stop_on_success:
             break

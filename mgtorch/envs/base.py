@@ -13,6 +13,7 @@ the actions that follow it replay bit-for-bit.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import mujoco
 import numpy as np
@@ -29,6 +30,19 @@ FINGER_JOINTS = ("finger_joint1", "finger_joint2")
 Q_HOME = np.array([0.0, np.pi / 16, 0.0, -np.pi / 2 - np.pi / 3, 0.0, np.pi - 0.2, np.pi / 4])
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 PERTURBATIONS = ("none", "dynamic")
+SETTLE_STEPS = 50  # physics steps a reset lets the objects settle on the table for
+_IDENTITY4 = np.eye(4)
+_XYZW = [1, 2, 3, 0]  # (w, x, y, z) -> (x, y, z, w)
+_FINGER_SIGN = np.array([1.0, -1.0])  # robomimic's gripper_qpos: (left, -right), both positive when open
+
+
+class PhysicsMonitor(Protocol):
+    """Sees every physics step of the control steps run while it is attached (`ManipulationEnv.monitor`)."""
+
+    def run_steps(self, n: int) -> None:
+        """Run the next n physics steps, `mujoco.mj_step(model, data)` n times, looking at each: before the call
+        `data` holds the state the step starts from, after it what MuJoCo computed in it (forces, contacts).
+        The monitor runs the loop so that looking costs no extra Python call per step (500 a simulated second)."""
 
 
 @dataclass
@@ -61,7 +75,7 @@ class EnvConfig:
 
 
 def quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
-    return np.array([q[1], q[2], q[3], q[0]])
+    return q[_XYZW]
 
 
 def quat_hemisphere(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -70,7 +84,7 @@ def quat_hemisphere(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
 
 
 def pose_matrix(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
+    T = _IDENTITY4.copy()  # np.eye builds it in Python, 5x slower: this runs several times per control step
     T[:3, :3] = rot
     T[:3, 3] = pos
     return T
@@ -109,6 +123,8 @@ class ManipulationEnv:
         self.eef_quat_ref = np.zeros(4)
         mujoco.mju_mat2Quat(self.eef_quat_ref, home.site_xmat[self.site_id])
         self.body_ids = {name: m.body(name).id for name in self.task.objects}
+        self._body_geoms = {name: frozenset(np.flatnonzero(m.geom_bodyid == b).tolist())
+                            for name, b in self.body_ids.items()}
         self.pad_geoms = (m.geom("left_pad").id, m.geom("right_pad").id)
         self.state_size = mujoco.mj_stateSize(m, STATE_SPEC)
         self.rng = np.random.default_rng(0)
@@ -118,6 +134,10 @@ class ManipulationEnv:
         self.perturb_dir = np.zeros(2)
         self._perturb_body = self.task.perturb_object if cfg.perturb == "dynamic" else ""
         self._last_quats: dict[str, np.ndarray] = {}  # see observed_quat
+        # MuJoCo's warning counters, a view fetched once (attribute access builds a new array each time)
+        self._warnings = self.data.warning.number
+        # None: mj_step runs a control step's physics steps in one call; a monitor sees them one by one
+        self.monitor: PhysicsMonitor | None = None
 
     # --- episode -----------------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, variant: str | None = None) -> dict[str, np.ndarray]:
@@ -143,7 +163,7 @@ class ManipulationEnv:
         self.last_target = pose_matrix(p, R)
         self.last_gripper = -1.0
         # let the objects settle on the table before the episode starts
-        mujoco.mj_step(m, d, nstep=50)
+        mujoco.mj_step(m, d, nstep=SETTLE_STEPS)
         mujoco.mj_forward(m, d)
         self._check_stable()
         self.num_steps = 0
@@ -152,30 +172,57 @@ class ManipulationEnv:
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, dict]:
         """One control step with a delta action [7] (see mgtorch/envs/controller.py for the convention)."""
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != (7,):
-            raise ConfigError(f"action must have shape (7,), got {action.shape}")
-        p, R = self.controller.delta_to_target(self.data, action)
-        return self.step_target(p, R, float(action[6]))
+        success = self.act(action)
+        return self.observation(), float(success), success, {"success": success}
 
     def step_target(self, p_target: np.ndarray, R_target: np.ndarray, gripper: float
                     ) -> tuple[dict[str, np.ndarray], float, bool, dict]:
         """One control step towards an absolute target pose (p* [3], R* [3, 3]) with gripper in [-1, 1]."""
-        self.controller.set_target(self.data, p_target, R_target)
-        self.controller.set_gripper(self.data, gripper)
+        success = self.act_target(p_target, R_target, gripper)
+        return self.observation(), float(success), success, {"success": success}
+
+    def act(self, action: np.ndarray) -> bool:
+        """`step` without building the observation; returns the task's success. Generation records the
+        observation at the start of each step, so the one `step` builds after it would be built twice."""
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (7,):
+            raise ConfigError(f"action must have shape (7,), got {action.shape}")
+        p, R = self.controller.delta_to_target(self.data, action)
+        return self.act_target(p, R, float(action[6]))
+
+    def act_target(self, p_target: np.ndarray, R_target: np.ndarray, gripper: float) -> bool:
+        """`step_target` without building the observation; returns the task's success."""
+        m, d = self.model, self.data
+        self.controller.set_target(d, p_target, R_target)
+        self.controller.set_gripper(d, gripper)
         self.last_target = pose_matrix(p_target, R_target)
         self.last_gripper = gripper
         if self._perturb_body:
             self._perturb()
-        for n in self.controller.advance(self.data, self.n_substeps, self.model.opt.timestep):
-            mujoco.mj_step(self.model, self.data, nstep=n)
-        # mj_step leaves positions and contacts at the pre-step state; refresh them so observations, success
-        # and the next measured pose see the state that set_state(get_state()) would reproduce
-        mujoco.mj_forward(self.model, self.data)
+        monitor = self.monitor
+        for n in self.controller.advance(d, self.n_substeps, m.opt.timestep):
+            if monitor is None:
+                mujoco.mj_step(m, d, nstep=n)
+            else:
+                monitor.run_steps(n)  # the same steps as mj_step's nstep loop, one call each
+        self._refresh()
         self._check_stable()
         self.num_steps += 1
-        success = self.task.is_success(self)
-        return self.observation(), float(success), success, {"success": success}
+        return self.task.is_success(self)
+
+    def _refresh(self) -> None:
+        """Positions, frames and contacts of the state mj_step reached (it leaves them at the state its last step
+        started from), so observations, success, the next measured pose and a render see the state that
+        set_state(get_state()) reproduces. Not mj_forward: its mass matrix, actuator forces and constraint solve
+        (three quarters of its cost) are for nothing read before the next mj_step, which computes them again
+        from the integration state, so the physics is the same either way; forces and accelerations in `data`
+        stay those of the last physics step."""
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)  # the Jacobians of the next null-space update
+        mujoco.mj_camlight(m, d)
+        mujoco.mj_tendon(m, d)
+        mujoco.mj_collision(m, d)
 
     def _perturb(self) -> None:
         """Carry the perturbed object one step along its path (kinematically, as if on a moving support)."""
@@ -189,9 +236,10 @@ class ManipulationEnv:
 
     def _check_stable(self) -> None:
         d = self.data
-        if not np.isfinite(d.qpos).all() or not np.isfinite(d.qvel).all() or np.abs(d.qvel).max() > 1e3:
+        # `not max <= 1e3` also catches a NaN or infinite velocity (max propagates NaN)
+        if not np.isfinite(d.qpos).all() or not np.abs(d.qvel).max() <= 1e3:
             raise SimulationError(f"simulation diverged at step {self.num_steps} (non-finite or huge velocity)")
-        if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:
+        if self._warnings[mujoco.mjtWarning.mjWARN_BADQACC] > 0:
             raise SimulationError(f"MuJoCo reported bad accelerations at step {self.num_steps}")
 
     # --- state -------------------------------------------------------------------------------------------------
@@ -245,7 +293,7 @@ class ManipulationEnv:
 
     def eef_pose(self) -> np.ndarray:
         """Measured end-effector (grip site) pose T_world_eef [4, 4]."""
-        return pose_matrix(*self.controller.eef_pose(self.data))
+        return pose_matrix(self.data.site_xpos[self.site_id], self.data.site_xmat[self.site_id].reshape(3, 3))
 
     def object_pose(self, name: str) -> np.ndarray:
         """T_world_obj [4, 4] of a task object."""
@@ -255,21 +303,29 @@ class ManipulationEnv:
     def gripper_width(self) -> float:
         return float(self.data.qpos[self.finger_qpos].sum())
 
+    def body_geoms(self, name: str) -> frozenset[int]:
+        """Ids of a task object's geoms."""
+        return self._body_geoms[name]
+
     def contacts_between(self, geoms_a: set[int] | tuple[int, ...], geoms_b: set[int] | tuple[int, ...]) -> bool:
         """Whether any active contact touches one geom of each group."""
-        c = self.data.contact
-        n = self.data.ncon
-        if n == 0:
+        d = self.data
+        if d.ncon == 0:
             return False
-        a, b = set(geoms_a), set(geoms_b)  # a few contacts and geoms: set lookups beat np.isin's set-up 10x
-        return any((g1 in a and g2 in b) or (g2 in a and g1 in b)
-                   for g1, g2 in zip(c.geom1[:n].tolist(), c.geom2[:n].tolist(), strict=True))
+        # a few contacts and geoms: set lookups beat np.isin's set-up 10x
+        a = geoms_a if isinstance(geoms_a, (set, frozenset)) else set(geoms_a)
+        b = geoms_b if isinstance(geoms_b, (set, frozenset)) else set(geoms_b)
+        return any((g1 in a and g2 in b) or (g2 in a and g1 in b) for g1, g2 in d.contact.geom.tolist())
 
     def is_grasping(self, body: str) -> bool:
         """Both finger pads touch the body's geoms (robosuite's `check_grasp`)."""
-        geoms = tuple(np.flatnonzero(self.model.geom_bodyid == self.body_ids[body]))
-        return (self.contacts_between((self.pad_geoms[0],), geoms)
-                and self.contacts_between((self.pad_geoms[1],), geoms))
+        d = self.data
+        if d.ncon == 0:
+            return False
+        geoms, (left, right) = self._body_geoms[body], self.pad_geoms
+        pairs = d.contact.geom.tolist()
+        return (any((g1 == left and g2 in geoms) or (g2 == left and g1 in geoms) for g1, g2 in pairs)
+                and any((g1 == right and g2 in geoms) or (g2 == right and g1 in geoms) for g1, g2 in pairs))
 
     def is_success(self) -> bool:
         return self.task.is_success(self)
@@ -278,16 +334,16 @@ class ManipulationEnv:
         """robomimic low-dim observation dict."""
         d = self.data
         q = d.qpos[self.arm_qpos]
-        quat = np.zeros(4)
+        quat = np.empty(4)
         mujoco.mju_mat2Quat(quat, d.site_xmat[self.site_id])
         return {
             "robot0_eef_pos": d.site_xpos[self.site_id].copy(),
-            "robot0_eef_quat": quat_wxyz_to_xyzw(self.observed_quat("robot0_eef", quat, self.eef_quat_ref)),
-            "robot0_gripper_qpos": np.array([d.qpos[self.finger_qpos[0]], -d.qpos[self.finger_qpos[1]]]),
-            "robot0_joint_pos": q.copy(),
+            "robot0_eef_quat": self.observed_quat("robot0_eef", quat, self.eef_quat_ref)[_XYZW],
+            "robot0_gripper_qpos": d.qpos[self.finger_qpos] * _FINGER_SIGN,
+            "robot0_joint_pos": q,
             "robot0_joint_pos_cos": np.cos(q),
             "robot0_joint_pos_sin": np.sin(q),
-            "robot0_joint_vel": d.qvel[self.arm_dofs].copy(),
+            "robot0_joint_vel": d.qvel[self.arm_dofs],
             "object": self.task.object_obs(self),
         }
 

@@ -35,6 +35,7 @@ a[6] is the gripper: -1 open, +1 closed (continuous values interpolate the finge
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -77,6 +78,11 @@ class ControllerConfig:
             raise ConfigError(f"controller.gripper_open must be in (0, 0.04] m, got {self.gripper_open}")
 
 
+def clip_unit(x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """np.clip(x, -1, 1) (NaN stays NaN) without np.clip's Python wrapper, which costs twice the clipping."""
+    return np.minimum(np.maximum(x, -1.0, out=out), 1.0, out=out)
+
+
 def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
     """exp map of a rotation vector [3] -> [3, 3] (MuJoCo's quaternion integrator, exact for any angle)."""
     quat = np.array([1.0, 0.0, 0.0, 0.0])
@@ -93,6 +99,11 @@ def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
     rv = np.zeros(3)
     mujoco.mju_quat2Vel(rv, quat, 1.0)
     return rv
+
+
+def _norm(v: np.ndarray) -> float:
+    """np.linalg.norm of a vector (the same sqrt of the same dot product), without its Python wrapper."""
+    return math.sqrt(v.dot(v))
 
 
 ARM_ACTUATORS = ("osc_x", "osc_y", "osc_z", "osc_rx", "osc_ry", "osc_rz")
@@ -113,8 +124,8 @@ class OSCController:
         self.null_acts = np.array([model.actuator(n).id for n in NULL_ACTUATORS])
         self.dof_ids = arm_dof_ids
         self.q_home = q_home.copy()
-        self._jacp = np.zeros((3, model.nv))
-        self._jacr = np.zeros((3, model.nv))
+        self._jac = np.zeros((6, model.nv))  # rows: translational, rotational Jacobian of the site
+        self._damping = 1e-6 * np.eye(6)
         self._quat = np.zeros(4)
         self._cmd_pos = np.zeros(3)
         self._cmd_quat = np.array([1.0, 0.0, 0.0, 0.0])
@@ -137,16 +148,16 @@ class OSCController:
 
     def delta_to_target(self, data: mujoco.MjData, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Target pose (p*, R*) from a delta action [>= 6] against the measured pose."""
-        a = np.clip(action[:6], -1.0, 1.0)
-        p, R = self.eef_pose(data)
+        a = clip_unit(action[:6])
+        p, R = data.site_xpos[self.site_id], data.site_xmat[self.site_id].reshape(3, 3)
         return p + a[:3] * self.cfg.max_dpos, rotvec_to_matrix(a[3:6] * self.cfg.max_drot) @ R
 
     def target_to_delta(self, data: mujoco.MjData, p_target: np.ndarray, R_target: np.ndarray) -> np.ndarray:
         """Delta arm action [6] that reaches (p*, R*) from the measured pose, clipped to [-1, 1]."""
-        p, R = self.eef_pose(data)
+        p, R = data.site_xpos[self.site_id], data.site_xmat[self.site_id].reshape(3, 3)
         dp = (p_target - p) / self.cfg.max_dpos
         rv = matrix_to_rotvec(R_target @ R.T)
-        return np.clip(np.concatenate([dp, rv / self.cfg.max_drot]), -1.0, 1.0)
+        return clip_unit(np.concatenate([dp, rv / self.cfg.max_drot]))
 
     def set_target(self, data: mujoco.MjData, p_target: np.ndarray, R_target: np.ndarray) -> None:
         """Command the target (p*, R*) and refresh the null-space torque; the reference frame the law measures
@@ -171,10 +182,10 @@ class OSCController:
         """
         c, mid = self.cfg, self.mocap_id
         dp = self._cmd_pos - data.mocap_pos[mid]
-        dist = float(np.linalg.norm(dp))
+        dist = _norm(dp)
         rv = np.zeros(3)
         mujoco.mju_subQuat(rv, self._cmd_quat, data.mocap_quat[mid])  # rotation from reference to command
-        angle = float(np.linalg.norm(rv))
+        angle = _norm(rv)
         T = n_substeps * timestep
         if dist <= c.max_ref_speed * T and angle <= c.max_ref_rot_speed * T:
             self.place_reference(data)
@@ -185,11 +196,11 @@ class OSCController:
             n = min(c.ref_substeps, n_substeps - done)
             t = n * timestep
             dp = self._cmd_pos - data.mocap_pos[mid]
-            dist = float(np.linalg.norm(dp))
+            dist = _norm(dp)
             if dist > 0:
                 data.mocap_pos[mid] += dp * min(1.0, c.max_ref_speed * t / dist)
             mujoco.mju_subQuat(rv, self._cmd_quat, data.mocap_quat[mid])
-            angle = float(np.linalg.norm(rv))
+            angle = _norm(rv)
             if angle > c.max_ref_rot_speed * t:
                 rv *= c.max_ref_rot_speed * t / angle
                 q = data.mocap_quat[mid].copy()
@@ -208,9 +219,9 @@ class OSCController:
     def _null_space(self, data: mujoco.MjData) -> None:
         if self.cfg.kp_null == 0:
             return
-        mujoco.mj_jacSite(self.model, data, self._jacp, self._jacr, self.site_id)
-        J = np.vstack([self._jacp[:, self.dof_ids], self._jacr[:, self.dof_ids]])
+        mujoco.mj_jacSite(self.model, data, self._jac[:3], self._jac[3:], self.site_id)
+        J = self._jac[:, self.dof_ids]  # [6, 7]
         q = data.qpos[self.dof_ids]
         tau0 = self.cfg.kp_null * (self.q_home - q)
         # N^T tau0 with N = I - J^+ J and J^+ = J^T (J J^T)^-1: one 6x6 solve instead of an SVD
-        data.ctrl[self.null_acts] = tau0 - J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), J @ tau0)
+        data.ctrl[self.null_acts] = tau0 - J.T @ np.linalg.solve(J @ J.T + self._damping, J @ tau0)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mgtorch.envs.base import quat_wxyz_to_xyzw
 from mgtorch.envs.registry import register_task
 from mgtorch.envs.task import SubtaskSpec, Task
 
@@ -48,8 +49,8 @@ def pose_obs(env, name: str) -> tuple[np.ndarray, np.ndarray]:
     """Position [3] and (x, y, z, w) quaternion [4] of a body; its sign starts on identity's side (``w >= 0``)
     and then stays continuous over the episode (`ManipulationEnv.observed_quat`)."""
     b = env.body_ids[name]
-    w, x, y, z = env.observed_quat(name, env.data.xquat[b], IDENTITY_WXYZ)
-    return env.data.xpos[b].copy(), np.array([x, y, z, w])
+    q = env.observed_quat(name, env.data.xquat[b], IDENTITY_WXYZ)
+    return env.data.xpos[b].copy(), quat_wxyz_to_xyzw(q)
 
 
 @register_task("stack")
@@ -79,9 +80,7 @@ class Stack(Task):
     def is_success(self, env) -> bool:
         if env.data.xpos[env.body_ids["cubeA"]][2] <= TABLE_Z + 0.04:
             return False
-        ga = tuple(np.flatnonzero(env.model.geom_bodyid == env.body_ids["cubeA"]))
-        gb = tuple(np.flatnonzero(env.model.geom_bodyid == env.body_ids["cubeB"]))
-        return env.contacts_between(ga, gb) and not env.is_grasping("cubeA")
+        return env.contacts_between(env.body_geoms("cubeA"), env.body_geoms("cubeB")) and not env.is_grasping("cubeA")
 
     def object_obs(self, env) -> np.ndarray:
         pa, qa = pose_obs(env, "cubeA")
