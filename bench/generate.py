@@ -49,19 +49,19 @@ from mgtorch.envs.base import STATE_SPEC, ManipulationEnv
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _physics_rate(steps: int) -> float:
-    """Raw mj_step/s of the Stack scene in this process (no controller, no pipeline)."""
+def _physics_rate(steps: int, clock=time.perf_counter) -> float:
+    """Raw mj_step/s of the Stack scene in this process (no controller, no pipeline), timed by `clock`."""
     env = ManipulationEnv(task="stack", variant="D0")
     env.reset(seed=0)
-    t0 = time.perf_counter()
+    t0 = clock()
     for _ in range(steps):
         mujoco.mj_step(env.model, env.data)
-    return steps / (time.perf_counter() - t0)
+    return steps / (clock() - t0)
 
 
-def _demo_state_rate(path: Path, num_demos: int) -> float:
+def _demo_state_rate(path: Path, num_demos: int, clock=time.process_time) -> float:
     """Raw mj_step/s from the stored states of the first `num_demos` demos of a file: n_substeps steps from each
-    control step's start state (with the controller's last command in it), on a fresh MjData."""
+    control step's start state (with the controller's last command in it), on a fresh MjData, timed by `clock`."""
     env = ManipulationEnv(task="stack", variant="D0")
     m, d, n = env.model, mujoco.MjData(env.model), env.n_substeps
     elapsed, steps = 0.0, 0
@@ -69,9 +69,9 @@ def _demo_state_rate(path: Path, num_demos: int) -> float:
         for state in read_episode(path, name).states:
             mujoco.mj_setState(m, d, state, STATE_SPEC)
             mujoco.mj_forward(m, d)
-            t0 = time.perf_counter()
+            t0 = clock()
             mujoco.mj_step(m, d, nstep=n)
-            elapsed += time.perf_counter() - t0
+            elapsed += clock() - t0
             steps += n
     return steps / elapsed
 
@@ -134,16 +134,17 @@ def workers_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
 
 def one_run(spec: dict) -> dict:
     """One 1-worker generation run in this process between two raw-physics measurements (`--one-run SPEC`)."""
-    before = _physics_rate(spec["physics_steps"])
+    rates = [_physics_rate(spec["physics_steps"] // 2), _physics_rate(spec["physics_steps"] // 2, time.process_time)]
     cfg = GenerateConfig(task=TaskConfig(name="stack", variant="D0"), source=spec["source"], out=spec["out"],
                          num_demos=spec["num_demos"], workers=1, seed=spec["seed"], progress=False,
                          physical_validity=spec["validity"])
     t0, c0 = time.perf_counter(), time.process_time()
     stats = run_generation(cfg)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0  # one process: its CPU time is the job's
-    rate = (before + _physics_rate(spec["physics_steps"])) / 2
+    rates += [_physics_rate(spec["physics_steps"] // 2), _physics_rate(spec["physics_steps"] // 2, time.process_time)]
     keys = ("num_success", "num_attempts", "success_rate", "num_control_steps")
-    return {"wall": wall, "cpu": cpu, "rate": rate, **{k: stats.get(k) for k in keys}}
+    return {"wall": wall, "cpu": cpu, "rate": max(rates[0::2]), "rate_cpu": max(rates[1::2]),
+            **{k: stats.get(k) for k in keys}}
 
 
 def _run_in(code: Path, spec: dict) -> dict:
@@ -162,46 +163,56 @@ def share_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
     n_substeps = ManipulationEnv(task="stack", variant="D0").n_substeps
     codes = {"this": REPO} | ({"baseline": args.baseline.resolve()} if args.baseline else {})
     header = (f"{'code':>8} {'validity':>8} {'demos':>5} {'attempts':>8} {'wall s':>7} {'cpu s':>6} "
-              f"{'demos/min':>9} {'mj_step/s':>9} {'ceiling':>7} {'share':>6} {'share cpu':>9}")
+              f"{'demos/min':>9} {'mj_step/s':>9} {'cpu':>7}")
     print(header)
     print("-" * len(header))
     rows: dict[tuple[str, bool], dict] = {}
-    physics: dict[bool, int] = {}  # physics steps of the whole job; the same work for every code (checked)
+    rates, rates_cpu, work = [], [], set()
     for rnd in range(args.repeats):  # interleaved, so a slow spell of the host hits every setting alike
         for validity in (False, True):
             for code, path in codes.items():
                 out = tmp / f"share_{code}_validity{int(validity)}_round{rnd}"
                 r = _run_in(path, {"source": str(source), "out": str(out), "num_demos": args.num_demos,
                                    "seed": args.seed, "validity": validity, "physics_steps": args.physics_steps})
-                if code == "this":
-                    physics[validity] = r["num_control_steps"] * n_substeps + r["num_attempts"] * SETTLE_STEPS
-                r["ceiling"] = r["rate"] * 60 / (physics[validity] / r["num_success"])  # demos/min of physics alone
-                r["demos_per_min"] = r["num_success"] / r["wall"] * 60
-                r["share"] = r["demos_per_min"] / r["ceiling"]
-                r["share_cpu"] = r["num_success"] / r["cpu"] * 60 / r["ceiling"]
                 r["out"] = out
-                if (code, validity) not in rows or r["share"] > rows[code, validity]["share"]:
-                    rows[code, validity] = r
+                rates.append(r["rate"])
+                rates_cpu.append(r["rate_cpu"])
+                work.add((r["num_success"], r["num_attempts"]))
+                if code == "this":  # the same work for every code and setting (checked below)
+                    physics = r["num_control_steps"] * n_substeps + r["num_attempts"] * SETTLE_STEPS
+                best = rows.get((code, validity))
+                rows[code, validity] = r if best is None or r["wall"] < best["wall"] else best
+                rows[code, validity]["cpu"] = min(r["cpu"], (best or r)["cpu"])
                 print(f"{code:>8} {'on' if validity else 'off':>8} {r['num_success']:>5} {r['num_attempts']:>8} "
-                      f"{r['wall']:>7.1f} {r['cpu']:>6.1f} {r['demos_per_min']:>9.1f} {r['rate']:>9.0f} "
-                      f"{r['ceiling']:>7.0f} {r['share']:>6.1%} {r['share_cpu']:>9.1%}")
-    off = rows["this", False]
-    state_rate = _demo_state_rate(off["out"] / "demo.hdf5", args.state_demos)
-    print(f"\nbest of {args.repeats} rounds per setting; physics steps per kept demo "
-          f"{physics[False] / off['num_success']:.0f} (success rate {off['success_rate']:.1%}); raw mj_step/s of the "
-          f"resting scene {off['rate']:.0f}, from the states of {args.state_demos} kept demos {state_rate:.0f} "
-          f"({state_rate / off['rate']:.2f}x)")
+                      f"{r['wall']:>7.1f} {r['cpu']:>6.1f} {r['num_success'] / r['wall'] * 60:>9.1f} "
+                      f"{r['rate']:>9.0f} {r['rate_cpu']:>7.0f}")
+    # the ceiling: the fastest raw physics measured in the section (so no slow spell inflates a share), over the
+    # physics steps a kept demo needs; each setting keeps its fastest run
+    n = rows["this", False]["num_success"]
+    per_demo = physics / n
+    ceiling, ceiling_cpu = max(rates) * 60 / per_demo, max(rates_cpu) * 60 / per_demo  # demos/min of physics alone
+    state_rate = _demo_state_rate(rows["this", False]["out"] / "demo.hdf5", args.state_demos)  # CPU time
+    print(f"\nphysics steps per kept demo {per_demo:.0f} (all attempts' control steps x {n_substeps} + "
+          f"{SETTLE_STEPS} per reset; success rate {rows['this', False]['success_rate']:.1%}); fastest raw mj_step/s "
+          f"of the resting scene {max(rates):.0f} (CPU time {max(rates_cpu):.0f}): ceiling {ceiling:.0f} demos/min "
+          f"per core ({ceiling_cpu:.0f}); raw mj_step/s (CPU time) from the states of {args.state_demos} kept demos "
+          f"{state_rate:.0f}, {state_rate / max(rates_cpu):.2f}x the resting scene's")
+    shares = {}
     for code in codes:
-        on, no = rows[code, True], rows[code, False]
-        print(f"{code}: share of the raw-physics ceiling per core {no['share']:.1%} with validity off, "
-              f"{on['share']:.1%} on (CPU time: {no['share_cpu']:.1%}, {on['share_cpu']:.1%}); against the demos' "
-              f"own physics {no['share'] * no['rate'] / state_rate:.1%}, {on['share'] * on['rate'] / state_rate:.1%}; "
-              f"validity's cost on/off: wall {on['wall'] / no['wall']:.2f}x, CPU {on['cpu'] / no['cpu']:.2f}x")
-    same = len({(r["num_success"], r["num_attempts"]) for r in rows.values()}) == 1
-    summary = "; ".join(f"{code} {rows[code, False]['share']:.1%} off / {rows[code, True]['share']:.1%} on"
-                        for code in codes)
-    print(f"summary: Stack D0, 1 worker, share of the raw-physics ceiling per core (validity off / on): {summary}; "
-          f"runs {'identical' if same else 'DIFFER'} in work done")
+        for validity in (False, True):
+            r = rows[code, validity]
+            share, share_cpu = n / r["wall"] * 60 / ceiling, n / r["cpu"] * 60 / ceiling_cpu
+            shares[code, validity] = share, share_cpu
+            print(f"{code:>8} validity {'on ' if validity else 'off'}: {n / r['wall'] * 60:6.1f} demos/min, share of "
+                  f"the raw-physics ceiling per core {share:.1%} (CPU time: {share_cpu:.1%}; against the kept "
+                  f"demos' own physics {share_cpu * max(rates_cpu) / state_rate:.1%})")
+        on, off = rows[code, True], rows[code, False]
+        print(f"{code:>8} validity's cost on/off: wall {on['wall'] / off['wall']:.2f}x, "
+              f"CPU {on['cpu'] / off['cpu']:.2f}x")
+    summary = "; ".join(f"{code} {shares[code, False][0]:.1%} off / {shares[code, True][0]:.1%} on (CPU time "
+                        f"{shares[code, False][1]:.1%} / {shares[code, True][1]:.1%})" for code in codes)
+    print(f"summary: Stack D0, 1 worker, fastest of {args.repeats} rounds, share of the raw-physics ceiling per core "
+          f"(validity off / on): {summary}; runs {'identical' if len(work) == 1 else 'DIFFER'} in work done")
 
 
 def main() -> None:
