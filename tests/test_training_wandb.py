@@ -30,8 +30,9 @@ def read_wandb_records(path: Path) -> list:
             pos += block - pos % block
             continue
         _, length, kind = struct.unpack("<IHB", raw[pos : pos + 7])
-        if kind == 0:
-            break
+        if kind == 0:  # zero type: padding or space written ahead; LevelDB readers skip the rest of the block
+            pos += block - pos % block
+            continue
         chunk += raw[pos + 7 : pos + 7 + length]
         pos += 7 + length
         if kind in (1, 4):  # FULL or LAST fragment
