@@ -1,4 +1,4 @@
-"""Fixtures shared by the training and evaluation tests."""
+"""Fixtures shared by the test modules."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from mgtorch.demos.record import record_source_demos
+from tests.sources import recorded_source
 
 
 @pytest.fixture(scope="session")
@@ -15,3 +16,15 @@ def demo_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("data") / "src.hdf5"
     record_source_demos("stack", "D0", 3, path, progress=False)
     return path
+
+
+@pytest.fixture(scope="session")
+def stack_source(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small Stack D0 source file of tests/sources.py."""
+    return recorded_source(tmp_path_factory, "stack")
+
+
+@pytest.fixture(scope="session")
+def square_source(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small Square D0 source file of tests/sources.py."""
+    return recorded_source(tmp_path_factory, "square")

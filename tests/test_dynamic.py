@@ -21,7 +21,7 @@ from mgtorch.adapt.base import get_adapter
 from mgtorch.adapt.dmp_adapter import CONTROL_DT
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.geometry import axis_angle_to_matrix
-from tests.test_datagen import recorded_source
+from tests.sources import recorded_source
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -21,7 +21,7 @@ import pytest
 
 from mgtorch.datagen.config import SUCCESS_HOLD_STEPS
 from mgtorch.envs.base import ManipulationEnv
-from tests.test_datagen import NUM_SOURCES, recorded_source
+from tests.sources import NUM_SOURCES
 
 pytestmark = pytest.mark.slow
 
@@ -29,11 +29,6 @@ REPO = Path(__file__).resolve().parents[1]
 NUM_DEMOS = 8
 STATS_KEYS = {"success_rate", "num_success", "num_failures", "num_problematic", "num_attempts",
               "ep_length_mean", "ep_length_std", "ep_length_max", "subtask_failures", "wall_time_s"}
-
-
-@pytest.fixture(scope="session")
-def stack_source(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return recorded_source(tmp_path_factory, "stack")
 
 
 def command(source: Path | str, out: Path, *overrides: str) -> list[str]:

@@ -35,7 +35,7 @@ class Progress:
     best_rate: float = -1.0  # -1: no evaluation yet
     last_rate: float | None = None
     valid_loss: float | None = None  # at the last evaluation; None without held-out demos
-    elapsed_s: float = 0.0  # training wall time of all sessions so far
+    elapsed_s: float = 0.0  # training wall time so far, over the run and every resume of it
     wandb_id: str | None = None
 
 
