@@ -17,6 +17,18 @@ SPEED_LIMITS = np.array([2.175] * 4 + [2.61] * 3)  # rad/s
 N_RESETS = 200
 
 
+class EveryPhysicsStep:
+    """A `ManipulationEnv.monitor` that calls `look(data)` after each physics step of a control step."""
+
+    def __init__(self, env, look) -> None:
+        self.model, self.data, self.look = env.model, env.data, look
+
+    def run_steps(self, n: int) -> None:
+        for _ in range(n):
+            mujoco.mj_step(self.model, self.data)
+            self.look(self.data)
+
+
 # --- robot placement ----------------------------------------------------------------------------------------
 @pytest.mark.parametrize("task", ["stack", "square"])
 def test_robot_and_table_as_robosuite_places_them(task: str) -> None:
@@ -138,20 +150,22 @@ def test_joint_torque_limits_are_franka_and_enforced_every_physics_step() -> Non
 def test_joint_stops_hold_within_a_milliradian() -> None:
     """A wrist turned into joint 7's stop by the controller, at its full 12 N m, stays within 1 mrad of it."""
     env = make_env("stack", "D0")
-    m, d = env.model, env.data
+    m = env.model
     env.reset(seed=0)
     q7 = env.arm_qpos[6]
     hi = m.jnt_range[m.joint("joint7").id][1]
     T = env.eef_pose()
-    worst = -np.inf
+    highest = [-np.inf]  # joint 7's largest angle over every physics step
+
+    def look(d: mujoco.MjData) -> None:
+        highest[0] = max(highest[0], d.qpos[q7])
+
+    env.monitor = EveryPhysicsStep(env, look)
     for k in range(120):  # keep asking the hand to turn further (joint 7 turns against the hand's yaw)
         yaw = -0.08 * (k + 1)
         R = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]]) @ T[:3, :3]
-        env.controller.set_target(d, T[:3, 3], R)
-        for n in env.controller.advance(d, env.n_substeps, m.opt.timestep):
-            for _ in range(n):
-                mujoco.mj_step(m, d)
-                worst = max(worst, d.qpos[q7] - hi)
+        env.act_target(T[:3, 3], R, -1.0)
+    worst = highest[0] - hi
     margin = m.jnt_margin[m.joint("joint7").id]  # the stop engages this far inside the published range
     assert worst > -margin - 1e-3, f"joint 7 never reached its stop ({worst:.4f} rad short): not testing"
     assert worst < 1e-3, f"joint 7 pushed {worst * 1e3:.2f} mrad past its stop"
@@ -161,21 +175,19 @@ def test_reference_rate_limit_keeps_the_wrist_under_its_speed_limit() -> None:
     """Saturated yaw actions (0.5 rad per 50 ms step asked) move the reference by at most max_ref_rot_speed per
     second and keep every joint under Franka's speed limits at every physics step."""
     env = make_env("stack", "D0")
-    m, d, c = env.model, env.data, env.controller
+    d, c = env.data, env.controller
     env.reset(seed=0)
     limit = env.cfg.controller.max_ref_rot_speed / env.cfg.control_hz  # rad per control step
     peak = np.zeros(7)
+
+    def look(d: mujoco.MjData) -> None:
+        peak[:] = np.maximum(peak, np.abs(d.qvel[env.arm_dofs]) / SPEED_LIMITS)
+
+    env.monitor = EveryPhysicsStep(env, look)
     for k in range(24):
         q_before = d.mocap_quat[c.mocap_id].copy()
         sign = 1.0 if k < 12 else -1.0
-        p, R = c.delta_to_target(d, np.array([0, 0, 0, 0, 0, sign]))
-        env.controller.set_target(d, p, R)
-        env.controller.set_gripper(d, -1.0)
-        for n in c.advance(d, env.n_substeps, m.opt.timestep):
-            for _ in range(n):
-                mujoco.mj_step(m, d)
-                peak = np.maximum(peak, np.abs(d.qvel[env.arm_dofs]) / SPEED_LIMITS)
-        mujoco.mj_forward(m, d)
+        env.act(np.array([0, 0, 0, 0, 0, sign, -1.0]))
         moved = np.zeros(3)
         mujoco.mju_subQuat(moved, d.mocap_quat[c.mocap_id], q_before)
         assert np.linalg.norm(moved) <= limit + 1e-9, f"the reference turned {np.linalg.norm(moved):.3f} rad"
