@@ -194,3 +194,13 @@ def test_reference_rate_limit_keeps_the_wrist_under_its_speed_limit() -> None:
         assert np.linalg.norm(moved) > 0.9 * limit, "the reference should move at the limit while it binds"
     assert peak.max() < 1.0, f"joint speeds reached {peak.round(2)} of Franka's limits"
     assert peak[6] > 0.5, "the wrist hardly moved: the test would not catch a too-fast controller"
+
+
+def test_placement_that_cannot_succeed_is_a_clear_error() -> None:
+    """robosuite's sampler gives up after 5000 draws; so does ours, with the project's error naming the fix."""
+    from mgtorch.envs.tasks.stack import sample_clear_of
+    from mgtorch.errors import ConfigError
+
+    rng = np.random.default_rng(0)
+    with pytest.raises(ConfigError, match="no valid placement in 5000 draws.*widen them"):
+        sample_clear_of(rng, lambda: rng.uniform(-0.01, 0.01, 2), [(np.zeros(2), 0.1)])

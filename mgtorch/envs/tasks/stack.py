@@ -17,6 +17,7 @@ import numpy as np
 from mgtorch.envs.base import quat_wxyz_to_xyzw
 from mgtorch.envs.registry import register_task
 from mgtorch.envs.task import SubtaskSpec, Task
+from mgtorch.errors import ConfigError
 
 TABLE_Z = 0.8
 HALF_A, HALF_B = 0.02, 0.025
@@ -42,7 +43,8 @@ def sample_clear_of(rng: np.random.Generator, draw, others: list[tuple[np.ndarra
         xy = draw()
         if all(np.linalg.norm(xy - o) > d for o, d in others):
             return xy
-    raise RuntimeError(f"no valid placement in {MAX_PLACEMENT_TRIES} draws (robosuite's sampler raises too)")
+    raise ConfigError(f"no valid placement in {MAX_PLACEMENT_TRIES} draws (robosuite's sampler gives up too): the "
+                      "reset ranges leave no room for the objects' footprints; widen them")
 
 
 def pose_obs(env, name: str) -> tuple[np.ndarray, np.ndarray]:
