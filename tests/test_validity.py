@@ -219,7 +219,7 @@ def test_an_attempt_measured_while_it_runs_gives_what_re_simulating_its_demo_giv
 @pytest.fixture(scope="module")
 def generated(demo_file: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Two Stack D0 runs of 2 demos from the same source and seed: measured during generation, and not."""
-    threads = torch.get_num_threads()  # the in-process worker sets 1 thread; leave the session as it was
+    threads = torch.get_num_threads()  # the in-process worker sets 1 thread; leave the test process as it was
     runs = {}
     try:
         for measured in (True, False):
