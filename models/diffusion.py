@@ -27,27 +27,16 @@ PREDICTION_TYPES = ("epsilon", "sample")
 INFERENCE_SCHEDULERS = ("ddim", "ddpm")
 BETA_SCHEDULES = ("squaredcos_cap_v2", "linear", "scaled_linear")
 
-# Published low-dim sizes are the field defaults; this preset is for CPU rollouts (see the models report).
+# Published low-dim sizes are the field defaults; this is the CPU preset conf/policy/diffusion.yaml selects. Why
+# each value, with the measurements behind it (width and DDIM steps against the published U-Net, x0 against epsilon
+# prediction, actions executed per chunk with and without the success hold): docs/results_history.md, section
+# "Compact vs published size". That section is the one place those numbers live.
 COMPACT: dict[str, Any] = {
-    # Two levels, wide, and few DDIM steps: on Stack D0 at 2000 steps x 256 (bf16, 50 rollouts per seed) this
-    # reached 56.6 ± 11.7% over 7 seeds where (64, 128) with 4 DDIM steps reached 28.7 ± 8.3% and the published
-    # (256, 512, 1024) with 10 steps 70.7 ± 7.6% (3 seeds; the same checkpoints with 2 DDIM steps 80, 80, 80); with
-    # 4000 steps, still under half the published run's CPU time, 71.3 ± 13.0%. Width (192, 384), step embedding
-    # 256, lr 3e-4 and absolute target actions gained nothing at 2000 steps (README, results). One chunk costs
-    # 6-11 ms on one CPU core (traced, see DiffusionPolicy._denoiser; eagerly 1.5x that), against ~450 ms for the
-    # published size (README, results). A third level (256 channels) tripled the per-call cost.
     "down_dims": (128, 256),
     "diffusion_step_embed_dim": 64,
     "num_inference_steps": 2,
-    # x0 ("sample") prediction: fitting 2 Stack demos, 3000 steps of it reach a denoised chunk MSE of 0.008 where
-    # 8000 steps of epsilon prediction reach 0.042 (normalised units, same network, data and DDIM sampler)
-    "prediction_type": "sample",
-    # replan every 6 control steps. On demos that go on after success (datagen.success_hold_steps=10), Stack D0
-    # scored 72.3 ± 8.7% over 6 seeds at 6 where the published 8 scored 60.3 ± 10.2 and 2 scored 72.7 ± 5.6 (same
-    # checkpoints); Square D0 scored 82% at 6, 84 at 8, 72 at 4 and 0 at 2, every rollout stalling with the nut
-    # held on the peg where the demonstrator pauses before letting go (README, "Diffusion and the release"). On
-    # demos that end at the first success anything under 8 collapses (Stack, 6: 16.3%, 4: 1.3%)
-    "n_action_steps": 6,
+    "prediction_type": "sample",  # x0 prediction: fits far faster than epsilon on CPU budgets
+    "n_action_steps": 6,  # replan every 6 control steps; needs demos that go on after success
 }
 
 
@@ -157,9 +146,8 @@ def _schedulers(cfg: DiffusionConfig) -> tuple[Any, Any]:
     }
     train = DDPMScheduler(variance_type="fixed_small", **common)
     if cfg.inference_scheduler == "ddim":
-        # diffusers' default "leading" spacing: at 2 steps the net is queried at t = 50, then 0. "trailing" (t = 99,
-        # 49) scored 16-24% on Stack checkpoints of the compact preset that score 56-78% this way (same episodes),
-        # and 1 trailing step (t = 99, one x0 prediction from pure noise) 0%
+        # diffusers' default "leading" spacing: at 2 steps the net is queried at t = 50, then 0; "trailing" spacing
+        # scored far lower on the compact preset (docs/results_history.md, "Compact vs published size")
         infer = DDIMScheduler(set_alpha_to_one=True, steps_offset=0, **common)
     else:
         infer = DDPMScheduler(variance_type="fixed_small", **common)
