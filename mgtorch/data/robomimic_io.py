@@ -6,8 +6,17 @@ shared helpers), ``robomimic_writer`` (:func:`write_dataset`, :class:`DatasetWri
 """
 
 from mgtorch.data.robomimic_format import Episode, PathLike
-from mgtorch.data.robomimic_reader import list_demos, read_dataset, read_episode, read_masks, validate_dataset
+from mgtorch.data.robomimic_reader import (
+    check_finite,
+    first_nonfinite_step,
+    list_demos,
+    open_for_reading,
+    read_dataset,
+    read_episode,
+    read_masks,
+    validate_dataset,
+)
 from mgtorch.data.robomimic_writer import DatasetWriter, write_dataset
 
-__all__ = ["DatasetWriter", "Episode", "PathLike", "list_demos", "read_dataset", "read_episode", "read_masks",
-           "validate_dataset", "write_dataset"]
+__all__ = ["DatasetWriter", "Episode", "PathLike", "check_finite", "first_nonfinite_step", "list_demos",
+           "open_for_reading", "read_dataset", "read_episode", "read_masks", "validate_dataset", "write_dataset"]

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import errno
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import h5py
@@ -15,10 +20,77 @@ from mgtorch.data.robomimic_format import (
     _data_group,
     _from_h5,
     _load_env_args,
-    _open,
     _sorted_demos,
 )
-from mgtorch.errors import DatasetError
+from mgtorch.errors import DatasetError, MGTorchError
+
+# ----------------------------------------------------------------------------------------------- opening
+
+
+def _h5py_reason(e: BaseException) -> str:
+    """The HDF5 library's own reason inside h5py's message: "Unable to ... (truncated file: eof = 9)" ->
+    "truncated file: eof = 9"."""
+    text = str(e.args[0] if isinstance(e, KeyError) and e.args else e)
+    start, end = text.find("("), text.rfind(")")
+    return text[start + 1 : end] if 0 <= start < end else text
+
+
+def unreadable(path: PathLike, e: BaseException) -> DatasetError:
+    """The DatasetError for an h5py failure to open or read ``path``: locked by a writer, not readable by this
+    user, or (anything else h5py cannot parse) truncated or corrupt."""
+    reason = _h5py_reason(e)
+    if "unable to lock file" in str(e):
+        return DatasetError(f"{path} is locked by another process (unable to lock file: another process is writing "
+                            f"it); wait for that process to finish, or stop it, and try again")
+    if getattr(e, "errno", None) == errno.EACCES or not os.access(path, os.R_OK):
+        return DatasetError(f"{path} cannot be read: permission denied; make it readable (chmod u+r) or run as "
+                            f"its owner")
+    return DatasetError(f"{path} is truncated or corrupt (not an HDF5 file h5py can read: {reason}); regenerate "
+                        f"it or restore it from a copy")
+
+
+@contextmanager
+def open_for_reading(path: PathLike) -> Iterator[h5py.File]:
+    """``h5py.File(path, "r")``; a missing, locked, unreadable, truncated or corrupt file raises DatasetError
+    (:func:`unreadable`), whether h5py notices on opening or while reading inside the block."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"dataset {path} not found; check the path or {_RECORD_HINT}")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise unreadable(path, e) from e
+    with f:
+        try:
+            yield f
+        # h5py raises OSError reading a damaged dataset and KeyError opening a damaged group or link
+        except (OSError, KeyError) as e:
+            if isinstance(e, MGTorchError):  # UnknownNameError is a KeyError and says what it means
+                raise
+            raise unreadable(path, e) from e
+
+
+# ----------------------------------------------------------------------------------------------- checks
+
+
+def first_nonfinite_step(arr: np.ndarray) -> int | None:
+    """The first index t of ``arr [T, ...]`` where ``arr[t]`` holds a NaN or inf; None when all is finite."""
+    arr = np.asarray(arr)
+    if arr.dtype.kind not in "fc":  # integers and booleans are always finite
+        return None
+    bad = ~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1)
+    return int(np.argmax(bad)) if bad.any() else None
+
+
+def check_finite(arr: np.ndarray, where: str, fix: str) -> None:
+    """Raise DatasetError "<where> is not finite at step t (nan); <fix>" unless ``arr [T, ...]`` is all finite.
+
+    where: file, demo and key, e.g. "src.hdf5:demo_3 datagen_info/target_pose"."""
+    t = first_nonfinite_step(arr)
+    if t is not None:
+        values = np.asarray(arr[t]).reshape(-1)
+        bad = values[~np.isfinite(values)][0]
+        raise DatasetError(f"{where} is not finite at step {t} ({bad}); {fix}")
 
 
 def _datasets(group: h5py.Group) -> dict[str, h5py.Dataset]:
@@ -54,24 +126,22 @@ def _validate_demo(g: h5py.Group, where: str) -> None:
 
 
 def validate_dataset(path: PathLike) -> None:
-    """Raise DatasetError, naming the problem and the fix, unless ``path`` is a well-formed dataset."""
-    with _open(path) as f:
-        try:
-            data = _data_group(f, path)
-            _load_env_args(data, path)
-            names = _sorted_demos(data)
-            if not names:
-                raise DatasetError(f"{path} holds no demos under 'data'; {_RECORD_HINT}")
-            for name in names:
-                _validate_demo(data[name], f"{path}:{data[name].name}")
-            known = set(names)
-            for mask, demos in _read_masks(f).items():
-                if unknown := [d for d in demos if d not in known]:
-                    raise DatasetError(
-                        f"{path}: mask {mask!r} names missing demos {unknown[:5]}; rewrite the masks"
-                    )
-        except (OSError, KeyError) as e:  # h5py's reading errors on a damaged file
-            raise DatasetError(f"cannot read {path} ({e}); the file looks damaged, regenerate it") from e
+    """Raise DatasetError, naming the problem and the fix, unless ``path`` is a well-formed dataset (its layout:
+    the values are checked where they are used, e.g. :func:`mgtorch.datagen.source.load_source_demos`)."""
+    with open_for_reading(path) as f:
+        data = _data_group(f, path)
+        _load_env_args(data, path)
+        names = _sorted_demos(data)
+        if not names:
+            raise DatasetError(f"{path} holds no demos under 'data'; {_RECORD_HINT}")
+        for name in names:
+            _validate_demo(data[name], f"{path}:{data[name].name}")
+        known = set(names)
+        for mask, demos in _read_masks(f).items():
+            if unknown := [d for d in demos if d not in known]:
+                raise DatasetError(
+                    f"{path}: mask {mask!r} names missing demos {unknown[:5]}; rewrite the masks"
+                )
 
 
 def _read_demo(data: h5py.Group, name: str, where: PathLike) -> Episode:
@@ -98,14 +168,14 @@ def read_episode(path_or_file: PathLike | h5py.File, name: str) -> Episode:
     """Read one demo (e.g. ``"demo_3"``) from a path or an open h5py file."""
     if isinstance(path_or_file, h5py.Group):
         return _read_demo(_data_group(path_or_file, path_or_file.filename), name, path_or_file.filename)
-    with _open(path_or_file) as f:
+    with open_for_reading(path_or_file) as f:
         return _read_demo(_data_group(f, path_or_file), name, path_or_file)
 
 
 def read_dataset(path: PathLike) -> tuple[list[Episode], dict[str, Any], dict[str, Any]]:
     """Validate, then return (episodes in demo order, env_args, data attrs other than total/env_args)."""
     validate_dataset(path)
-    with _open(path) as f:
+    with open_for_reading(path) as f:
         data = f["data"]
         episodes = [_read_demo(data, name, path) for name in _sorted_demos(data)]
         attrs = {k: _from_h5(v) for k, v in data.attrs.items() if k not in _RESERVED_DATA_ATTRS}
@@ -114,7 +184,7 @@ def read_dataset(path: PathLike) -> tuple[list[Episode], dict[str, Any], dict[st
 
 def list_demos(path: PathLike) -> list[str]:
     """Demo names in numeric order (demo_2 before demo_10)."""
-    with _open(path) as f:
+    with open_for_reading(path) as f:
         return _sorted_demos(_data_group(f, path))
 
 
@@ -129,5 +199,5 @@ def _read_masks(f: h5py.File) -> dict[str, list[str]]:
 
 def read_masks(path: PathLike) -> dict[str, list[str]]:
     """mask name -> demo names; {} when the file has no masks."""
-    with _open(path) as f:
+    with open_for_reading(path) as f:
         return _read_masks(f)
