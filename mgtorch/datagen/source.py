@@ -3,6 +3,9 @@
 Segmentation rule (MimicGen): subtask i ends at the first 0->1 transition of its termination signal at or after
 the previous subtask's end (+1); the last subtask has no signal and runs to the end of the demo. Each
 generation attempt shifts every non-final boundary by a random offset from the subtask's `term_offset_range`.
+
+What a source file must hold is listed in docs/generation.md (section "Source files"); `load_source_demos`
+checks it, so a malformed file stops before generation writes anything.
 """
 
 from __future__ import annotations
@@ -10,10 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import h5py
 import numpy as np
 
-from mgtorch.data.robomimic_io import list_demos, read_episode, validate_dataset
+from mgtorch.data.robomimic_io import check_finite, list_demos, open_for_reading, read_episode, validate_dataset
 from mgtorch.envs.task import SubtaskSpec, Task
 from mgtorch.errors import DatasetError
 
@@ -25,7 +27,7 @@ class SourceDemo:
     name: str
     eef_poses: np.ndarray
     target_poses: np.ndarray
-    gripper: np.ndarray  # [T, 1]
+    gripper: np.ndarray  # [T, 1] gripper command in [-1, 1]
     object_poses: dict[str, np.ndarray]
     signals: dict[str, np.ndarray]  # [T] in {0, 1}
     bounds: list[tuple[int, int]]  # [start, end) of each subtask, without offsets
@@ -73,27 +75,86 @@ def offset_boundaries(bounds: list[tuple[int, int]], subtasks: tuple[SubtaskSpec
     return out
 
 
+SOURCE_DOC = "docs/generation.md#source-files"
+RIGID_TOL = 1e-3  # |R^T R - I| and bottom-row error allowed in a stored pose (float32 files reach ~1e-6)
+_FIX = "re-record or repair this demo"
+
+
+def check_poses(poses: np.ndarray, T: int, where: str) -> np.ndarray:
+    """``poses`` as float64 [T, 4, 4] after checking they are T steps of finite rigid transforms (rotation block
+    orthonormal with det +1, bottom row [0, 0, 0, 1], both within RIGID_TOL); else DatasetError naming `where`
+    ("file:demo datagen_info/key") and the first bad step."""
+    poses = np.asarray(poses)
+    if poses.shape != (T, 4, 4):
+        raise DatasetError(f"{where} has shape {list(poses.shape)}, not [{T}, 4, 4] (one 4x4 pose per step); "
+                           f"store homogeneous transforms as {SOURCE_DOC} describes")
+    check_finite(poses, where, _FIX)
+    poses = poses.astype(np.float64)
+    R = poses[:, :3, :3]
+    orth = np.abs(np.einsum("tji,tjk->tik", R, R) - np.eye(3)).max(axis=(1, 2))
+    row = np.abs(poses[:, 3] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
+    det = np.linalg.det(R) if T else np.ones(0)
+    bad = (orth > RIGID_TOL) | (row > RIGID_TOL) | (det < 0)
+    if bad.any():
+        t = int(np.argmax(bad))
+        raise DatasetError(f"{where} is not a rigid transform at step {t} (|R^T R - I| = {orth[t]:.2g}, "
+                           f"det R = {det[t]:.3g}, bottom row {poses[t, 3].tolist()}); store rotation matrices "
+                           f"with bottom row [0, 0, 0, 1], or {_FIX}")
+    return poses
+
+
+def _check_series(values: np.ndarray, T: int, width: int | None, where: str, what: str) -> np.ndarray:
+    """``values`` as float64 [T] (width None) or [T, width] ([T] accepted for width 1), checked finite."""
+    values = np.asarray(values)
+    if width == 1 and values.shape == (T,):
+        values = values[:, None]
+    shape = (T,) if width is None else (T, width)
+    if values.shape != shape:
+        raise DatasetError(f"{where} has shape {list(values.shape)}, not {list(shape)} ({what}); store it as "
+                           f"{SOURCE_DOC} describes")
+    check_finite(values, where, _FIX)
+    return values.astype(np.float64)
+
+
+def _source_demo(name: str, where: str, actions: np.ndarray, info: dict[str, np.ndarray], task: Task) -> SourceDemo:
+    """One demo's datagen_info checked against `task` (keys, shapes, finite values, rigid poses)."""
+    missing = [k for k in ("eef_pose", "target_pose", "gripper_action") if k not in info]
+    if missing:
+        raise DatasetError(f"{where} lacks datagen_info {missing}; record source demos with mgtorch (leave "
+                           f"source= empty and generate.py records them) or add the datagen_info that "
+                           f"{SOURCE_DOC} lists")
+    prefix = "object_poses/"
+    found = sorted(k[len(prefix):] for k in info if k.startswith(prefix))
+    if not set(task.objects) <= set(found):
+        raise DatasetError(f"{where}: datagen_info has object poses for {found}, task {task.name!r} needs "
+                           f"{list(task.objects)} (datagen_info/object_poses/<name>); record the source for this "
+                           f"task or see {SOURCE_DOC}")
+    T = len(actions)
+    key = f"{where} datagen_info/"
+    _check_series(actions, T, 7, f"{where} actions", "7-D delta actions: position 3, axis-angle 3, gripper 1")
+    eef = check_poses(info["eef_pose"], T, key + "eef_pose")
+    target = check_poses(info["target_pose"], T, key + "target_pose")
+    gripper = _check_series(info["gripper_action"], T, 1, key + "gripper_action", "the gripper command per step")
+    objects = {o: check_poses(info[prefix + o], T, key + prefix + o) for o in task.objects}
+    signal_prefix = "subtask_term_signals/"
+    signals = {k[len(signal_prefix):]: v for k, v in info.items() if k.startswith(signal_prefix)}
+    for spec in task.subtasks[:-1]:  # a missing signal is reported by subtask_boundaries, naming those found
+        if spec.term_signal in signals:
+            signals[spec.term_signal] = _check_series(signals[spec.term_signal], T, None,
+                                                      key + signal_prefix + spec.term_signal, "0/1 per step")
+    bounds = subtask_boundaries(signals, task.subtasks, T, where)
+    return SourceDemo(name, eef, target, gripper, objects, signals, bounds)
+
+
 def load_source_demos(path: str | Path, task: Task) -> list[SourceDemo]:
-    """Read every demo's datagen_info from a robomimic HDF5 recorded for `task`."""
+    """Read and check every demo's datagen_info from a robomimic HDF5 recorded for `task`.
+
+    Raises DatasetError naming the file, demo, key and first bad step when a demo lacks a key the task needs, or
+    holds a value of the wrong shape, a NaN or inf, or a pose that is not a rigid transform."""
     validate_dataset(path)
     demos = []
-    with h5py.File(path, "r") as f:
+    with open_for_reading(path) as f:
         for name in list_demos(path):
             ep = read_episode(f, name)
-            info = ep.datagen_info or {}
-            where = f"{path}:{name}"
-            missing = [k for k in ("eef_pose", "target_pose", "gripper_action") if k not in info]
-            if missing:
-                raise DatasetError(f"{where} lacks datagen_info {missing}; source demos must be recorded with "
-                                   f"mgtorch (python generate.py records them) or imported with their "
-                                   f"datagen_info")
-            objects = {o: info[f"object_poses/{o}"] for o in task.objects if f"object_poses/{o}" in info}
-            if set(objects) != set(task.objects):
-                raise DatasetError(f"{where}: datagen_info has object poses for {sorted(objects)}, task "
-                                   f"{task.name!r} needs {list(task.objects)}")
-            prefix = "subtask_term_signals/"
-            signals = {k[len(prefix):]: v for k, v in info.items() if k.startswith(prefix)}
-            bounds = subtask_boundaries(signals, task.subtasks, len(ep.actions), where)
-            demos.append(SourceDemo(name, info["eef_pose"], info["target_pose"], info["gripper_action"],
-                                    objects, signals, bounds))
+            demos.append(_source_demo(name, f"{path}:{name}", ep.actions, ep.datagen_info or {}, task))
     return demos
