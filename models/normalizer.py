@@ -42,8 +42,15 @@ class Normalizer(nn.Module):
         if data.shape[-1] != self.dim:
             raise DatasetError(f"normaliser expects [..., {self.dim}] data, got {list(data.shape)}")
         x = data.reshape(-1, self.dim).to(torch.float64)
-        if x.shape[0] == 0 or not torch.isfinite(x).all():
-            raise DatasetError("cannot fit a normaliser on empty or non-finite data; check the dataset")
+        if x.shape[0] == 0:
+            raise DatasetError(f"cannot fit a normaliser on no samples ({list(data.shape)}); give it a dataset "
+                               f"split that holds at least one step")
+        finite = torch.isfinite(x)
+        if not finite.all():
+            sample, feature = (int(i) for i in (~finite).nonzero()[0])
+            raise DatasetError(f"cannot fit a normaliser on non-finite data ({x[sample, feature].item()} at sample "
+                               f"{sample}, feature {feature} of {self.dim}); load the data with "
+                               f"mgtorch.training.dataset.SequenceDataset, which names the demo and key holding it")
         scale = torch.ones(self.dim, dtype=torch.float64)
         offset = torch.zeros(self.dim, dtype=torch.float64)
         if self.mode == "min_max":

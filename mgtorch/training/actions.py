@@ -22,12 +22,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from mgtorch.data.robomimic_io import check_finite
 from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.geometry import matrix_to_rot6d, rot6d_to_matrix
 from models.base import ACTION_SPACES
 
 if TYPE_CHECKING:
     from mgtorch.envs.base import ManipulationEnv
+
+DELTA_DIM = 7  # the env's action: position delta 3, axis-angle delta 3, gripper 1
+ABSOLUTE_DIM = 10  # target position 3, rot6d 6, gripper 1
 
 
 def check_action_space(name: str) -> str:
@@ -40,9 +44,11 @@ def absolute_actions(target_pose: np.ndarray, actions: np.ndarray, where: str = 
     """``[T, 10]`` float32 absolute actions from ``target_pose [T, 4, 4]`` and the delta ``actions [T, 7]`` (their
     gripper column)."""
     target_pose, actions = np.asarray(target_pose), np.asarray(actions)
-    if target_pose.shape != (len(actions), 4, 4) or actions.ndim != 2 or actions.shape[1] != 7:
+    if target_pose.shape != (len(actions), 4, 4) or actions.ndim != 2 or actions.shape[1] != DELTA_DIM:
         raise DatasetError(f"{where}: absolute actions need datagen_info/target_pose [T, 4, 4] and actions [T, 7], "
                            f"got {list(target_pose.shape)} and {list(actions.shape)}")
+    check_finite(target_pose, f"{where} datagen_info/target_pose", "repair or drop this demo, or train it with "
+                 "action_space=delta")
     T = torch.from_numpy(target_pose.astype(np.float64))
     out = torch.cat([T[:, :3, 3], matrix_to_rot6d(T[:, :3, :3]), torch.from_numpy(actions[:, 6:7].astype(np.float64))],
                     dim=1)

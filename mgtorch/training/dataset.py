@@ -10,9 +10,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from mgtorch.data.robomimic_io import list_demos, read_dataset, read_masks
+from mgtorch.data.robomimic_io import Episode, check_finite, list_demos, read_dataset, read_masks
 from mgtorch.errors import DatasetError
-from mgtorch.training.actions import absolute_actions, check_action_space
+from mgtorch.training.actions import DELTA_DIM, absolute_actions, check_action_space
 
 DEFAULT_OBS_KEYS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")
 
@@ -41,7 +41,10 @@ class SequenceDataset(Dataset):
     over the start and ``pad_after`` over the end of a demo, filled by repeating the first / last step.
 
     ``action_space``: "delta" reads the file's actions (A = 7); "absolute" the controller targets of
-    ``datagen_info/target_pose`` with the gripper column (A = 10, :mod:`mgtorch.training.actions`)."""
+    ``datagen_info/target_pose`` with the gripper column (A = 10, :mod:`mgtorch.training.actions`).
+
+    Every demo of the file (all splits) is checked on load: the obs keys used, the actions (width 7) and, for
+    "absolute", the target poses must be finite; a DatasetError names the file, demo, key and first bad step."""
 
     def __init__(
         self,
@@ -70,23 +73,15 @@ class SequenceDataset(Dataset):
         self.demo_names = [n for n in names if n in keep]
         self.obs: list[np.ndarray] = []
         self.actions: list[np.ndarray] = []
+        widths: dict[str, tuple[str, int]] = {}  # obs key -> (first demo, values per step)
+        # every demo is checked, not only this split's: a bad held-out demo stops the train split's load too
         for name, ep in zip(names, episodes, strict=True):
-            if name not in keep:
-                continue
-            missing = [k for k in self.obs_keys if k not in ep.obs]
-            if missing:
-                raise DatasetError(f"{path}:{name} has no obs key(s) {missing}; it has {sorted(ep.obs)}")
-            T = len(ep.actions)
-            obs = np.concatenate([np.asarray(ep.obs[k], dtype=np.float32).reshape(T, -1) for k in self.obs_keys], 1)
-            self.obs.append(obs)
-            if action_space == "absolute":
-                target = (ep.datagen_info or {}).get("target_pose")
-                if target is None:
-                    raise DatasetError(f"{path}:{name} has no datagen_info/target_pose, the controller targets that "
-                                       f"action_space=absolute trains on; train it with action_space=delta")
-                self.actions.append(absolute_actions(target, ep.actions, f"{path}:{name}"))
-            else:
-                self.actions.append(np.asarray(ep.actions, dtype=np.float32))
+            where = f"{path}:{name}"
+            obs = self._checked_obs(ep.obs, len(ep.actions), where, widths)
+            actions = self._checked_actions(ep, where)
+            if name in keep:
+                self.obs.append(obs)
+                self.actions.append(actions)
         if not self.obs:
             raise DatasetError(f"{path} has no demos in split {split!r}")
         self.obs_dim = int(self.obs[0].shape[1])
@@ -96,6 +91,42 @@ class SequenceDataset(Dataset):
         for d, a in enumerate(self.actions):
             last = len(a) - self.seq_len + self.pad_after
             self.index.extend((d, s) for s in range(-self.pad_before, max(last, -self.pad_before) + 1))
+
+    def _checked_obs(self, obs: dict[str, np.ndarray], T: int, where: str,
+                     widths: dict[str, tuple[str, int]]) -> np.ndarray:
+        """[T, D] float32: the obs keys of one demo, each checked finite and as wide as in the first demo."""
+        missing = [k for k in self.obs_keys if k not in obs]
+        if missing:
+            raise DatasetError(f"{where} has no obs key(s) {missing}; it has {sorted(obs)}")
+        parts = []
+        for k in self.obs_keys:
+            with np.errstate(over="ignore"):  # checked after the cast, which turns 1e300 into inf
+                x = np.asarray(obs[k], dtype=np.float32).reshape(T, -1)
+            first, width = widths.setdefault(k, (where, x.shape[1]))
+            if x.shape[1] != width:
+                raise DatasetError(f"{where} obs/{k} has {x.shape[1]} values per step, {first} has {width}; "
+                                   f"every demo of a dataset needs the same observation layout, regenerate it")
+            check_finite(x, f"{where} obs/{k}", "repair or drop this demo, or regenerate the dataset")
+            parts.append(x)
+        return np.concatenate(parts, axis=1)
+
+    def _checked_actions(self, ep: Episode, where: str) -> np.ndarray:
+        """[T, A] float32 actions of one demo in ``self.action_space``, checked for width and finite values."""
+        actions = np.asarray(ep.actions, dtype=np.float32)
+        if actions.ndim != 2 or actions.shape[1] != DELTA_DIM:
+            found = actions.shape[1] if actions.ndim == 2 else list(actions.shape[1:])
+            raise DatasetError(f"{where} actions have width {found}, expected {DELTA_DIM} (the OSC_POSE delta "
+                               f"actions mgtorch's tasks take: position 3, axis-angle 3, gripper 1); train on a "
+                               f"dataset that generate.py wrote")
+        fix = "repair or drop this demo, or regenerate the dataset"
+        check_finite(actions, f"{where} actions", fix)
+        if self.action_space == "delta":
+            return actions
+        target = (ep.datagen_info or {}).get("target_pose")
+        if target is None:
+            raise DatasetError(f"{where} has no datagen_info/target_pose, the controller targets that "
+                               f"action_space=absolute trains on; train it with action_space=delta")
+        return absolute_actions(target, actions, where)
 
     def __len__(self) -> int:
         return len(self.index)
