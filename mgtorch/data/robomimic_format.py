@@ -9,7 +9,8 @@ Layout (what robomimic's ``SequenceDataset`` reads, plus MimicGen's ``datagen_in
         obs/<key>   [T, ...]    next_obs/<key> [T, ...]
         datagen_info/<key>      [T, ...]; a "/" in a key nests groups ("object_poses/cubeA" [T, 4, 4])
         initial_state [S]       only when the episode carries one (else states[0] is the initial state)
-    mask/<name>                 demo names as fixed-length bytes, e.g. mask/train, mask/valid
+    mask/<name>                 demo names as fixed-length bytes ("S"), e.g. mask/train, mask/valid: the
+                                split robomimic's split_train_val.py writes (mgtorch/data/split.py)
 
 ``num_samples`` is the last thing written into a demo group: it marks the demo as complete, which is how
 a resumed :class:`DatasetWriter` tells a finished demo from one that a crash cut short.
@@ -20,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import re
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -130,3 +132,20 @@ def _data_group(f: h5py.File | h5py.Group, where: PathLike) -> h5py.Group:
             f"write it with write_dataset or DatasetWriter, or {_RECORD_HINT}"
         )
     return data
+
+
+def _write_masks(f: h5py.File, masks: Mapping[str, Iterable[str]], demo_names: Iterable[str]) -> None:
+    """Store each ``mask/<name>`` (replacing an earlier one) as robomimic does: ``np.array(names, dtype="S")``."""
+    known = set(demo_names)
+    for mask, demos in masks.items():
+        demos = list(demos)
+        unknown = [d for d in demos if d not in known]
+        if unknown:
+            raise DatasetError(
+                f"mask {mask!r} names demos {unknown[:5]} that are not in the dataset; "
+                "masks hold names of written demos such as 'demo_0'"
+            )
+        if f"mask/{mask}" in f:
+            del f[f"mask/{mask}"]
+        width = max((len(d.encode()) for d in demos), default=1)
+        f.create_dataset(f"mask/{mask}", data=np.array([d.encode() for d in demos], dtype=f"S{width}"))

@@ -1,5 +1,6 @@
 """Writing robomimic-layout HDF5 (layout: mgtorch/data/robomimic_format.py): `write_dataset` for a whole file,
-`DatasetWriter` for appending demos one by one (atomic: a `.partial` file renamed on close; resumable).
+`DatasetWriter` for appending demos one by one (atomic: a `.partial` file renamed on close; resumable; the
+train/valid masks of mgtorch/data/split.py written on close).
 """
 
 from __future__ import annotations
@@ -25,7 +26,9 @@ from mgtorch.data.robomimic_format import (
     _load_env_args,
     _open,
     _sorted_demos,
+    _write_masks,
 )
+from mgtorch.data.split import DEFAULT_SPLIT_SEED, DEFAULT_VALID_RATIO, check_valid_ratio, split_train_valid
 from mgtorch.errors import DatasetError
 
 
@@ -152,22 +155,6 @@ def _set_extra_attrs(data: h5py.Group, extra_attrs: Mapping[str, Any] | None) ->
         _set_attr(data, key, value)
 
 
-def _write_masks(f: h5py.File, masks: Mapping[str, Iterable[str]], demo_names: Iterable[str]) -> None:
-    known = set(demo_names)
-    for mask, demos in masks.items():
-        demos = list(demos)
-        unknown = [d for d in demos if d not in known]
-        if unknown:
-            raise DatasetError(
-                f"mask {mask!r} names demos {unknown[:5]} that are not in the dataset; "
-                "masks hold names of written demos such as 'demo_0'"
-            )
-        if f"mask/{mask}" in f:
-            del f[f"mask/{mask}"]
-        width = max((len(d.encode()) for d in demos), default=1)
-        f.create_dataset(f"mask/{mask}", data=np.array([d.encode() for d in demos], dtype=f"S{width}"))
-
-
 def _fsync(path: Path) -> None:
     with open(path, "rb+") as fh:
         os.fsync(fh.fileno())
@@ -185,7 +172,9 @@ def write_dataset(
 
     The file is built as ``<path>.tmp-<pid>`` beside ``path``, flushed and fsynced, then ``os.replace``d;
     on any failure (episodes may be a generator) the temporary file is removed and ``path`` is untouched.
-    masks: name -> demo names (e.g. {"train": [...], "valid": [...]}); compression: e.g. "gzip" (off: speed).
+    masks: name -> demo names (e.g. {"train": [...], "valid": [...]}, or
+    ``split_train_valid([f"demo_{i}" for i in range(n)])`` for robomimic's split); none by default.
+    compression: e.g. "gzip" (off: speed).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -216,6 +205,11 @@ class DatasetWriter:
     if the job dies. ``DatasetWriter(path, env_args, resume=True)`` reopens the partial file (else a copy of
     the finished ``path``, which stays intact until close), drops demos lacking ``num_samples`` and numbers
     on after the last demo. Leaving a ``with`` block through an exception keeps the partial file to resume.
+
+    ``close()`` writes ``mask/train`` and ``mask/valid`` over every demo in the file (a resumed file's earlier
+    demos included), split by :func:`mgtorch.data.split.split_train_valid` with ``valid_ratio`` and
+    ``split_seed`` (defaults: 10% and seed 0, robomimic's ``split_train_val.py``); it keeps the caller's own
+    masks instead if ``write_mask`` stored a "train" or "valid" mask, and writes none if ``valid_ratio`` is None.
     HDF5 is not journaled: a kill in the middle of a flush can still corrupt the file, which then fails to
     open with a DatasetError.
     """
@@ -227,8 +221,14 @@ class DatasetWriter:
         extra_attrs: Mapping[str, Any] | None = None,
         resume: bool = False,
         compression: str | None = None,
+        valid_ratio: float | None = DEFAULT_VALID_RATIO,
+        split_seed: int = DEFAULT_SPLIT_SEED,
     ) -> None:
         self.path = Path(path)
+        # checked before any file is touched; a resumed file's old split is replaced on close
+        self._valid_ratio = None if valid_ratio is None else check_valid_ratio(valid_ratio)
+        self._split_seed = int(split_seed)
+        self._own_split = False
         self.partial_path = self.path.with_name(self.path.name + ".partial")
         self._compression = compression
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -314,9 +314,11 @@ class DatasetWriter:
         return name
 
     def write_mask(self, name: str, demos: Iterable[str]) -> None:
-        """Store ``mask/<name>`` (replacing an earlier one) over demos already appended."""
+        """Store ``mask/<name>`` (replacing an earlier one) over demos already appended; a "train" or "valid"
+        mask replaces the split that ``close()`` would write."""
         self._check_open()
         _write_masks(self._file, {name: demos}, self._names)
+        self._own_split = self._own_split or name in ("train", "valid")
         self._file.flush()
 
     def flush(self) -> None:
@@ -324,9 +326,13 @@ class DatasetWriter:
         self._file.flush()
 
     def close(self) -> Path:
-        """Finalise ``total``, then move the partial file to ``path``. Closing twice is a no-op."""
+        """Finalise ``total`` and the train/valid masks, then move the partial file to ``path``. Closing twice
+        is a no-op."""
         if not self.closed:
             self._data.attrs["total"] = self._total
+            if self._valid_ratio is not None and not self._own_split:
+                _write_masks(self._file, split_train_valid(self._names, self._valid_ratio, self._split_seed),
+                             self._names)
             self._file.flush()
             self._file.close()
             _fsync(self.partial_path)
