@@ -18,6 +18,7 @@ a resumed :class:`DatasetWriter` tells a finished demo from one that a crash cut
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import re
@@ -71,23 +72,40 @@ class Episode:
 # ----------------------------------------------------------------------------------------------- writing
 
 
+def _h5py_reason(e: BaseException) -> str:
+    """The HDF5 library's own reason inside h5py's message: "Unable to ... (truncated file: eof = 9)" ->
+    "truncated file: eof = 9"."""
+    text = str(e.args[0] if isinstance(e, KeyError) and e.args else e)
+    start, end = text.find("("), text.rfind(")")
+    return text[start + 1 : end] if 0 <= start < end else text
+
+
+def unreadable(path: PathLike, e: BaseException) -> DatasetError:
+    """The DatasetError for an h5py failure to open or read ``path``: locked by a writer, not readable by this
+    user, or (anything else h5py cannot parse) truncated or corrupt."""
+    reason = _h5py_reason(e)
+    if "unable to lock file" in str(e):
+        return DatasetError(f"{path} is locked by another process (unable to lock file: another process is writing "
+                            f"it); wait for that process to finish, or stop it, and try again")
+    if getattr(e, "errno", None) == errno.EACCES or not os.access(path, os.R_OK):
+        return DatasetError(f"{path} cannot be read: permission denied; make it readable (chmod u+r) or run as "
+                            f"its owner")
+    return DatasetError(f"{path} is truncated or corrupt (not an HDF5 file h5py can read: {reason}); regenerate "
+                        f"it or restore it from a copy")
+
+
 def _open(path: PathLike, mode: str = "r") -> h5py.File:
-    """h5py.File with the user-fixable failures turned into DatasetError."""
+    """h5py.File with the user-fixable failures turned into DatasetError (:func:`unreadable`)."""
     path = Path(path)
-    if mode != "w":
-        if not path.is_file():
-            raise DatasetError(f"dataset {path} not found; check the path or {_RECORD_HINT}")
-        if not h5py.is_hdf5(path):
-            raise DatasetError(
-                f"{path} is not an HDF5 file (wrong path, or a crash left it truncated); "
-                "point to a robomimic .hdf5 dataset or regenerate it"
-            )
+    if mode != "w" and not path.is_file():
+        raise DatasetError(f"dataset {path} not found; check the path or {_RECORD_HINT}")
     try:
         return h5py.File(path, mode)
     except OSError as e:
-        raise DatasetError(
-            f"cannot open {path} ({e}); check permissions and that no other process holds it"
-        ) from e
+        if mode == "w":
+            raise DatasetError(f"cannot create {path} ({_h5py_reason(e)}); check that its folder is writable and "
+                               f"that no other process holds the file") from e
+        raise unreadable(path, e) from e
 
 
 def _demo_sort_key(name: str) -> tuple[int, int, str]:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import errno
-import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -21,32 +19,11 @@ from mgtorch.data.robomimic_format import (
     _from_h5,
     _load_env_args,
     _sorted_demos,
+    unreadable,
 )
 from mgtorch.errors import DatasetError, MGTorchError
 
 # ----------------------------------------------------------------------------------------------- opening
-
-
-def _h5py_reason(e: BaseException) -> str:
-    """The HDF5 library's own reason inside h5py's message: "Unable to ... (truncated file: eof = 9)" ->
-    "truncated file: eof = 9"."""
-    text = str(e.args[0] if isinstance(e, KeyError) and e.args else e)
-    start, end = text.find("("), text.rfind(")")
-    return text[start + 1 : end] if 0 <= start < end else text
-
-
-def unreadable(path: PathLike, e: BaseException) -> DatasetError:
-    """The DatasetError for an h5py failure to open or read ``path``: locked by a writer, not readable by this
-    user, or (anything else h5py cannot parse) truncated or corrupt."""
-    reason = _h5py_reason(e)
-    if "unable to lock file" in str(e):
-        return DatasetError(f"{path} is locked by another process (unable to lock file: another process is writing "
-                            f"it); wait for that process to finish, or stop it, and try again")
-    if getattr(e, "errno", None) == errno.EACCES or not os.access(path, os.R_OK):
-        return DatasetError(f"{path} cannot be read: permission denied; make it readable (chmod u+r) or run as "
-                            f"its owner")
-    return DatasetError(f"{path} is truncated or corrupt (not an HDF5 file h5py can read: {reason}); regenerate "
-                        f"it or restore it from a copy")
 
 
 @contextmanager
