@@ -10,7 +10,9 @@ Conventions (other modules rely on them):
   so ``T_world_eef = T_world_obj @ T_obj_eef``.
 
 Every function broadcasts over leading dimensions, is differentiable, is pure torch and keeps the input's
-dtype and device (float32 and float64).
+dtype and device (float32 and float64). `mgtorch.geometry_np` is its numpy twin (the same names and conventions)
+for the code that works on one pose at a time at every control step: the environment, controller, scripted
+demonstrators and source selection.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from torch import Tensor
 __all__ = [
     "axis_angle_to_matrix",
     "axis_angle_to_quat",
+    "heading",
     "interpolate_poses",
     "make_pose",
     "matrix_to_axis_angle",
@@ -44,9 +47,11 @@ __all__ = [
     "quat_wxyz_to_xyzw",
     "quat_xyzw_to_wxyz",
     "rot6d_to_matrix",
+    "rotation_about_z",
     "rotation_angle",
     "rotation_angle_quat",
     "skew",
+    "transform_points",
 ]
 
 # Below this squared angle the closed forms divide ~0 by ~0; the Taylor series used instead are truncated
@@ -266,6 +271,20 @@ def quat_to_axis_angle(q: Tensor) -> Tensor:
     s = torch.where(small, ones, s2).sqrt()
     scale = torch.where(small, scale_small, 2.0 * torch.atan2(s, w) / s)
     return xyz * scale[..., None]
+
+
+def rotation_about_z(angle: Tensor) -> Tensor:
+    """Rotations ``[..., 3, 3]`` by ``angle [...]`` (rad) about the z axis."""
+    c, s = torch.cos(angle), torch.sin(angle)
+    o, one = torch.zeros_like(angle), torch.ones_like(angle)
+    rows = (torch.stack((c, -s, o), -1), torch.stack((s, c, o), -1), torch.stack((o, o, one), -1))
+    return torch.stack(rows, -2)
+
+
+def heading(R: Tensor) -> Tensor:
+    """``[...]``: the angle about world z of a frame's x axis, ``atan2(R[1, 0], R[0, 0])``, in ``(-pi, pi]``; the
+    angle of `rotation_about_z` (and of any rotation whose x axis is not vertical, projected)."""
+    return torch.atan2(R[..., 1, 0], R[..., 0, 0])
 
 
 # ------------------------------------------------------------------------------------------- poses

@@ -1,8 +1,9 @@
 """Checks of the operational-space controller (mgtorch/envs/controller.py) against first principles.
 
 Tracking of absolute targets; the delta-action convention (p* = p + a s_p, R* = exp(a s_r) R against the
-measured pose, with mgtorch.geometry as the independent reference); the inverse map; the rotation-vector
-helpers; config validation; and that the arm is really torque-driven (no weld to the target, no mocap hand).
+measured pose, with mgtorch.geometry as the independent reference); the inverse map; config validation; and
+that the arm is really torque-driven (no weld to the target, no mocap hand). The rotation-vector maps it uses are
+mgtorch.geometry_np's (tests/test_geometry_np.py).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import torch
 
 from mgtorch import geometry as g
 from mgtorch.envs.base import ManipulationEnv, make_env
-from mgtorch.envs.controller import ControllerConfig, matrix_to_rotvec, rotvec_to_matrix
+from mgtorch.envs.controller import ControllerConfig
 from mgtorch.errors import ConfigError
 
 POS_TOL, ROT_TOL = 0.005, 0.05  # m, rad: what the controller promises (controller.py docstring)
@@ -106,28 +107,6 @@ def test_target_to_delta_inverts_delta_to_target(env: ManipulationEnv) -> None:
     T = env.eef_pose()
     a = ctrl.target_to_delta(env.data, T[:3, 3] + np.array([1.0, 0.0, -1.0]), T[:3, :3])
     np.testing.assert_allclose(a, [1, 0, -1, 0, 0, 0], atol=1e-9)
-
-
-# --- rotation-vector helpers --------------------------------------------------------------------------------
-def test_rotvec_helpers_match_geometry() -> None:
-    rng = np.random.default_rng(3)
-    for angle in [0.0, 1e-9, 1e-4, 0.3, 1.0, 2.0, 3.0, np.pi - 1e-3]:
-        axis = rng.normal(size=3)
-        rv = axis / np.linalg.norm(axis) * angle
-        R = rotvec_to_matrix(rv)
-        np.testing.assert_allclose(R, exp_ref(rv), rtol=0, atol=1e-12)
-        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
-        assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
-        np.testing.assert_allclose(matrix_to_rotvec(R), rv, rtol=0, atol=1e-9)
-        ref = g.matrix_to_axis_angle(torch.as_tensor(R, dtype=torch.float64)).numpy()
-        np.testing.assert_allclose(matrix_to_rotvec(R), ref, rtol=0, atol=1e-9)
-
-
-def test_matrix_to_rotvec_angle_range() -> None:
-    """The log map picks the angle in [0, pi]: a turn by 2 pi - t comes back as t about the flipped axis."""
-    axis = np.array([0.0, 0.6, 0.8])
-    rv = matrix_to_rotvec(exp_ref(axis * (2 * np.pi - 0.4)))
-    np.testing.assert_allclose(rv, -axis * 0.4, atol=1e-9)
 
 
 # --- config -------------------------------------------------------------------------------------------------

@@ -9,9 +9,10 @@ import pytest
 import torch
 
 from mgtorch.adapt.base import get_adapter
-from mgtorch.datagen.selection import nearest_symmetric_frame, pose_distance, rotation_angles, symmetry_turns
+from mgtorch.datagen.selection import nearest_symmetric_frame, pose_distance, symmetry_turns
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.geometry import axis_angle_to_matrix
+from mgtorch.geometry_np import rotation_angle
 
 
 def yaw_pose(yaw: float, xyz=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -33,9 +34,9 @@ def test_nearest_frame_is_the_brute_force_minimum(n: int) -> None:
     for _ in range(50):
         T_cur, T_ref = yaw_pose(rng.uniform(-np.pi, np.pi), rng.normal(size=3)), yaw_pose(rng.uniform(-np.pi, np.pi))
         turn = nearest_symmetric_frame(T_cur, T_ref, n)
-        best = min(rotation_angles((T_cur @ t)[:3, :3], T_ref[:3, :3]) for t in symmetry_turns(n))
-        assert rotation_angles((T_cur @ turn)[:3, :3], T_ref[:3, :3]) == pytest.approx(best, abs=1e-12)
-        assert rotation_angles((T_cur @ turn)[:3, :3], T_ref[:3, :3]) <= np.pi / n + 1e-12
+        best = min(rotation_angle((T_cur @ t)[:3, :3], T_ref[:3, :3]) for t in symmetry_turns(n))
+        assert rotation_angle((T_cur @ turn)[:3, :3], T_ref[:3, :3]) == pytest.approx(best, abs=1e-12)
+        assert rotation_angle((T_cur @ turn)[:3, :3], T_ref[:3, :3]) <= np.pi / n + 1e-12
         np.testing.assert_allclose((T_cur @ turn)[:3, 3], T_cur[:3, 3])  # a turn in place: the position stays
 
 
@@ -77,4 +78,4 @@ def test_targets_do_not_change_when_the_cube_is_turned_a_quarter(name: str) -> N
         out.append(plan.target(k, env))
         env.last_target = out[-1].copy()
     np.testing.assert_allclose(np.stack(out)[:, :3, 3], targets[:, :3, 3], atol=2e-3 if name == "dmp" else 1e-9)
-    assert max(rotation_angles(np.stack(out)[:, :3, :3], targets[:, :3, :3])) < 0.02
+    assert max(rotation_angle(np.stack(out)[:, :3, :3], targets[:, :3, :3])) < 0.02

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mgtorch.geometry_np import make_pose, pose_inverse, rotation_about_z, rotation_angle
 from mgtorch.registry import Registry
 
 
@@ -39,16 +40,7 @@ get_selection = SELECTION.lookup
 
 def symmetry_turns(n: int) -> np.ndarray:
     """[n, 4, 4]: the turns by 2 pi k / n about z (k = 0..n-1), as poses in the object's own frame."""
-    a = 2 * np.pi * np.arange(n) / n
-    T = np.tile(np.eye(4), (n, 1, 1))
-    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = np.cos(a), -np.sin(a), np.sin(a), np.cos(a)
-    return T
-
-
-def rotation_angles(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
-    """angle(R_a R_b^T) for broadcastable [..., 3, 3] stacks."""
-    R = R_a @ np.swapaxes(R_b, -1, -2)
-    return np.arccos(np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0))
+    return make_pose(np.zeros(3), rotation_about_z(2 * np.pi * np.arange(n) / n))
 
 
 def nearest_symmetric_frame(T_cur: np.ndarray, T_ref: np.ndarray, symmetry: int) -> np.ndarray:
@@ -57,7 +49,7 @@ def nearest_symmetric_frame(T_cur: np.ndarray, T_ref: np.ndarray, symmetry: int)
     if symmetry <= 1:
         return np.eye(4)
     turns = symmetry_turns(symmetry)
-    return turns[int(np.argmin(rotation_angles(T_cur[:3, :3] @ turns[:, :3, :3], T_ref[:3, :3])))]
+    return turns[int(np.argmin(rotation_angle(T_cur[:3, :3] @ turns[:, :3, :3], T_ref[:3, :3])))]
 
 
 def transformed_start_poses(ctx: SelectionContext) -> np.ndarray:
@@ -72,7 +64,7 @@ def transformed_start_poses(ctx: SelectionContext) -> np.ndarray:
         return ctx.src_eef_poses
     T_now = np.stack([ctx.cur_object_pose @ nearest_symmetric_frame(ctx.cur_object_pose, T_src, ctx.symmetry)
                       for T_src in ctx.src_object_poses])  # [N, 4, 4]
-    return T_now @ np.linalg.inv(ctx.src_object_poses) @ ctx.src_eef_poses
+    return T_now @ pose_inverse(ctx.src_object_poses) @ ctx.src_eef_poses
 
 
 def pose_distance(src: np.ndarray, cur: np.ndarray, pos_weight: float, rot_weight: float,
@@ -81,7 +73,7 @@ def pose_distance(src: np.ndarray, cur: np.ndarray, pos_weight: float, rot_weigh
     `symmetry` n > 1 the angle is the smallest over cur's n equivalent frames."""
     dp = np.linalg.norm(src[:, :3, 3] - cur[:3, 3], axis=-1)
     R_cur = cur[:3, :3] @ symmetry_turns(max(symmetry, 1))[:, :3, :3]  # [n, 3, 3]
-    angle = rotation_angles(src[:, None, :3, :3], R_cur[None]).min(axis=1)
+    angle = rotation_angle(src[:, None, :3, :3], R_cur[None]).min(axis=1)
     return pos_weight * dp + rot_weight * angle
 
 

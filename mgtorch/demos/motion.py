@@ -12,20 +12,10 @@ from collections.abc import Iterator
 import numpy as np
 
 from mgtorch.envs.base import ManipulationEnv
-from mgtorch.envs.controller import matrix_to_rotvec, rotvec_to_matrix
+from mgtorch.geometry_np import axis_angle_to_matrix, matrix_to_axis_angle
 
 # gripper pointing straight down, fingers along world y: hand x = world x, hand z = -world z
 R_DOWN = np.diag([1.0, -1.0, -1.0])
-
-
-def rot_z(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def yaw_of(R: np.ndarray) -> float:
-    """Rotation about world z of a frame's x axis."""
-    return float(np.arctan2(R[1, 0], R[0, 0]))
 
 
 def nearest_symmetric_yaw(target: float, current: float, period: float) -> float:
@@ -43,12 +33,12 @@ def move_to(env: ManipulationEnv, p: np.ndarray, R: np.ndarray, gripper: float, 
     """
     T0 = env.eef_pose()
     p0, R0 = T0[:3, 3], T0[:3, :3]
-    rv = matrix_to_rotvec(R @ R0.T)
+    rv = matrix_to_axis_angle(R @ R0.T)
     n = int(np.ceil(max(np.linalg.norm(p - p0) / speed, np.linalg.norm(rv) / rot_speed, 1)))
     for k in range(1, n + 1):
         s = k / n
         s = 0.5 - 0.5 * np.cos(np.pi * s)  # ease in and out, as a human hand does
-        yield action_towards(env, p0 + s * (p - p0), rotvec_to_matrix(s * rv) @ R0, gripper)
+        yield action_towards(env, p0 + s * (p - p0), axis_angle_to_matrix(s * rv) @ R0, gripper)
     for _ in range(max_settle):
         if np.linalg.norm(env.eef_pose()[:3, 3] - p) < tol:
             break

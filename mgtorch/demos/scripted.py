@@ -11,10 +11,11 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 
-from mgtorch.demos.motion import R_DOWN, hold, move_to, nearest_symmetric_yaw, rot_z, servo_object, yaw_of
+from mgtorch.demos.motion import R_DOWN, hold, move_to, nearest_symmetric_yaw, servo_object
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.tasks.square import HANDLE_X, PEG_TOP, PEG_Z
 from mgtorch.envs.tasks.stack import HALF_A, HALF_B
+from mgtorch.geometry_np import heading, rotation_about_z
 from mgtorch.registry import Registry
 
 OPEN, CLOSE = -1.0, 1.0
@@ -22,6 +23,8 @@ OPEN, CLOSE = -1.0, 1.0
 
 def _wrap(a: float) -> float:
     return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
 Script = Callable[[ManipulationEnv, np.random.Generator], Iterator[np.ndarray]]
 SCRIPTS: Registry[Script] = Registry("demonstrator", "no scripted demonstrator for task {name!r}; available: {choices}")
 register_script = SCRIPTS.register
@@ -60,9 +63,9 @@ def _clear_grasp_yaw(obj_yaw: float, hand_yaw: float, to_obstacle: np.ndarray) -
 def stack_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np.ndarray]:
     speed = rng.uniform(0.012, 0.022)
     TA = env.object_pose("cubeA")
-    yaw = _clear_grasp_yaw(yaw_of(TA[:3, :3]), yaw_of(env.eef_pose()[:3, :3]),
+    yaw = _clear_grasp_yaw(heading(TA[:3, :3]), heading(env.eef_pose()[:3, :3]),
                            env.object_pose("cubeB")[:2, 3] - TA[:2, 3])
-    R = rot_z(yaw) @ R_DOWN
+    R = rotation_about_z(yaw) @ R_DOWN
     p_grasp = TA[:3, 3] + np.array([0.0, 0.0, rng.uniform(-0.004, 0.004)])
     yield from _grasp(env, rng, p_grasp, R, speed)
     lift = rng.uniform(0.08, 0.14)
@@ -71,8 +74,8 @@ def stack_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np.
     yield from _pause(env, rng, CLOSE)
     # transport: align cube A's centre over cube B (closed loop on the measured cube pose)
     TB = env.object_pose("cubeB")
-    yaw_b = nearest_symmetric_yaw(yaw_of(TB[:3, :3]), yaw, np.pi / 2)
-    R_place = rot_z(yaw_b) @ R_DOWN
+    yaw_b = nearest_symmetric_yaw(heading(TB[:3, :3]), yaw, np.pi / 2)
+    R_place = rotation_about_z(yaw_b) @ R_DOWN
     for height, sp in ((rng.uniform(0.03, 0.06), speed), (0.004, speed * 0.5)):
         eef, pa = env.eef_pose()[:3, 3], env.object_pose("cubeA")[:3, 3]
         goal_a = TB[:3, 3] + np.array([0, 0, HALF_A + HALF_B + height])
@@ -96,7 +99,7 @@ def _square_wrist_plan(env: ManipulationEnv, nut_yaw: float, peg_yaw: float) -> 
     """
     q7 = float(env.data.qpos[env.arm_qpos[6]])
     lo, hi = env.model.jnt_range[env.model.joint("joint7").id]
-    yaw_now = yaw_of(env.eef_pose()[:3, :3])
+    yaw_now = heading(env.eef_pose()[:3, :3])
     best, best_score = None, np.inf
     for k in range(2):
         g = yaw_now + _wrap(nut_yaw + k * np.pi - yaw_now)  # the hand turns the short way to the grasp
@@ -120,8 +123,8 @@ def square_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np
     side of the ring within reach), line the ring up with the peg, lower it, let go."""
     speed = rng.uniform(0.012, 0.02)
     TN, TP = env.object_pose("nut"), env.object_pose("peg")
-    grasp_yaw, turn = _square_wrist_plan(env, yaw_of(TN[:3, :3]), yaw_of(TP[:3, :3]))
-    R = rot_z(grasp_yaw) @ R_DOWN
+    grasp_yaw, turn = _square_wrist_plan(env, heading(TN[:3, :3]), heading(TP[:3, :3]))
+    R = rotation_about_z(grasp_yaw) @ R_DOWN
     # grasp the handle's outer part: centred on the handle, the 18 mm pads would graze the ring's wall
     handle = TN[:3, :3] @ np.array([HANDLE_X + 0.01, 0.0, 0.0]) + TN[:3, 3]
     # the pads reach 8 mm past the grip site: grasp a little above the handle's centre so they stay off the table
@@ -131,13 +134,13 @@ def square_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np
     # lift until the ring clears the peg's top by a few centimetres
     yield from move_to(env, np.array([p[0], p[1], z_top + rng.uniform(0.04, 0.07)]), R, CLOSE, speed)
     yield from _pause(env, rng, CLOSE)
-    R_ins = rot_z(grasp_yaw + turn) @ R_DOWN
+    R_ins = rotation_about_z(grasp_yaw + turn) @ R_DOWN
     # carry over the peg and turn, then servo the measured ring centre onto the peg axis while lowering
     hover = z_top + rng.uniform(0.03, 0.05)
     eef, pn = env.eef_pose()[:3, 3], env.object_pose("nut")[:3, 3]
     via = np.array([TP[0, 3], TP[1, 3], hover]) + rng.normal(0, 0.01, 3) * [1, 1, 0]
     # the nut turns with the hand about the grasp point: aim the eef where the turned ring lands on `via`
-    yield from move_to(env, via - rot_z(turn) @ (pn - eef), R_ins, CLOSE, speed, tol=0.01)
+    yield from move_to(env, via - rotation_about_z(turn) @ (pn - eef), R_ins, CLOSE, speed, tol=0.01)
     for z_nut, n in ((hover, 12), (z_top + 0.01, 15), (z_top - rng.uniform(0.04, 0.07), 20)):
         yield from servo_object(env, "nut", np.array([TP[0, 3], TP[1, 3], z_nut]), R_ins, CLOSE, n,
                                 speed * 0.5)

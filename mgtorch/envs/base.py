@@ -22,6 +22,7 @@ from mgtorch.envs.controller import ControllerConfig, OSCController
 from mgtorch.envs.registry import get_task
 from mgtorch.envs.task import Task
 from mgtorch.errors import ConfigError, SimulationError, UnknownNameError
+from mgtorch.geometry_np import make_pose, quat_hemisphere, quat_to_matrix, quat_wxyz_to_xyzw
 
 CONTROL_HZ = 20
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
@@ -31,8 +32,6 @@ Q_HOME = np.array([0.0, np.pi / 16, 0.0, -np.pi / 2 - np.pi / 3, 0.0, np.pi - 0.
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 PERTURBATIONS = ("none", "dynamic")
 SETTLE_STEPS = 50  # physics steps a reset lets the objects settle on the table for
-_IDENTITY4 = np.eye(4)
-_XYZW = [1, 2, 3, 0]  # (w, x, y, z) -> (x, y, z, w)
 _FINGER_SIGN = np.array([1.0, -1.0])  # robomimic's gripper_qpos: (left, -right), both positive when open
 
 
@@ -72,22 +71,6 @@ class EnvConfig:
             raise ConfigError(f"perturb={self.perturb!r} is unknown; choose one of {PERTURBATIONS}")
         if self.perturb_speed < 0 or not 0 <= self.perturb_window[0] <= self.perturb_window[1]:
             raise ConfigError("perturb_speed must be >= 0 and perturb_window = (start, end) with 0 <= start <= end")
-
-
-def quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
-    return q[_XYZW]
-
-
-def quat_hemisphere(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """``q`` or ``-q`` (the same rotation), whichever lies on ``ref``'s side: ``dot(q, ref) >= 0``."""
-    return -q if float(np.dot(q, ref)) < 0 else q
-
-
-def pose_matrix(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
-    T = _IDENTITY4.copy()  # np.eye builds it in Python, 5x slower: this runs several times per control step
-    T[:3, :3] = rot
-    T[:3, 3] = pos
-    return T
 
 
 class ManipulationEnv:
@@ -160,7 +143,7 @@ class ManipulationEnv:
         self.controller.set_target(d, p, R)
         self.controller.place_reference(d)
         self.controller.set_gripper(d, -1.0)
-        self.last_target = pose_matrix(p, R)
+        self.last_target = make_pose(p, R)
         self.last_gripper = -1.0
         # let the objects settle on the table before the episode starts
         mujoco.mj_step(m, d, nstep=SETTLE_STEPS)
@@ -195,7 +178,7 @@ class ManipulationEnv:
         m, d = self.model, self.data
         self.controller.set_target(d, p_target, R_target)
         self.controller.set_gripper(d, gripper)
-        self.last_target = pose_matrix(p_target, R_target)
+        self.last_target = make_pose(p_target, R_target)
         self.last_gripper = gripper
         if self._perturb_body:
             self._perturb()
@@ -260,9 +243,8 @@ class ManipulationEnv:
         self._last_quats.clear()
         p, R = self.controller.eef_pose(self.data)
         mid = self.controller.mocap_id
-        R_t = np.zeros(9)
-        mujoco.mju_quat2Mat(R_t, self.data.mocap_quat[mid])
-        self.last_target = pose_matrix(self.data.mocap_pos[mid].copy(), R_t.reshape(3, 3))
+        R_t = quat_to_matrix(quat_wxyz_to_xyzw(self.data.mocap_quat[mid]))
+        self.last_target = make_pose(self.data.mocap_pos[mid], R_t)
 
     def reset_to(self, initial_state: np.ndarray, perturb_dir: np.ndarray | None = None) -> None:
         """Start an episode from a recorded initial state (a stored demo's `initial_state`), so that replaying its
@@ -293,12 +275,12 @@ class ManipulationEnv:
 
     def eef_pose(self) -> np.ndarray:
         """Measured end-effector (grip site) pose T_world_eef [4, 4]."""
-        return pose_matrix(self.data.site_xpos[self.site_id], self.data.site_xmat[self.site_id].reshape(3, 3))
+        return make_pose(self.data.site_xpos[self.site_id], self.data.site_xmat[self.site_id].reshape(3, 3))
 
     def object_pose(self, name: str) -> np.ndarray:
         """T_world_obj [4, 4] of a task object."""
         b = self.body_ids[name]
-        return pose_matrix(self.data.xpos[b], self.data.xmat[b].reshape(3, 3))
+        return make_pose(self.data.xpos[b], self.data.xmat[b].reshape(3, 3))
 
     def gripper_width(self) -> float:
         return float(self.data.qpos[self.finger_qpos].sum())
@@ -338,7 +320,7 @@ class ManipulationEnv:
         mujoco.mju_mat2Quat(quat, d.site_xmat[self.site_id])
         return {
             "robot0_eef_pos": d.site_xpos[self.site_id].copy(),
-            "robot0_eef_quat": self.observed_quat("robot0_eef", quat, self.eef_quat_ref)[_XYZW],
+            "robot0_eef_quat": quat_wxyz_to_xyzw(self.observed_quat("robot0_eef", quat, self.eef_quat_ref)),
             "robot0_gripper_qpos": d.qpos[self.finger_qpos] * _FINGER_SIGN,
             "robot0_joint_pos": q,
             "robot0_joint_pos_cos": np.cos(q),

@@ -43,6 +43,7 @@ import mujoco
 import numpy as np
 
 from mgtorch.errors import ConfigError
+from mgtorch.geometry_np import axis_angle_to_matrix, matrix_to_axis_angle
 
 
 @dataclass
@@ -81,24 +82,6 @@ class ControllerConfig:
 def clip_unit(x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """np.clip(x, -1, 1) (NaN stays NaN) without np.clip's Python wrapper, which costs twice the clipping."""
     return np.minimum(np.maximum(x, -1.0, out=out), 1.0, out=out)
-
-
-def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
-    """exp map of a rotation vector [3] -> [3, 3] (MuJoCo's quaternion integrator, exact for any angle)."""
-    quat = np.array([1.0, 0.0, 0.0, 0.0])
-    mujoco.mju_quatIntegrate(quat, np.asarray(rv, dtype=np.float64), 1.0)
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, quat)
-    return R.reshape(3, 3)
-
-
-def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
-    """log map of a rotation [3, 3] -> rotation vector [3] with angle in [0, pi]."""
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=np.float64).ravel())
-    rv = np.zeros(3)
-    mujoco.mju_quat2Vel(rv, quat, 1.0)
-    return rv
 
 
 def _norm(v: np.ndarray) -> float:
@@ -150,13 +133,13 @@ class OSCController:
         """Target pose (p*, R*) from a delta action [>= 6] against the measured pose."""
         a = clip_unit(action[:6])
         p, R = data.site_xpos[self.site_id], data.site_xmat[self.site_id].reshape(3, 3)
-        return p + a[:3] * self.cfg.max_dpos, rotvec_to_matrix(a[3:6] * self.cfg.max_drot) @ R
+        return p + a[:3] * self.cfg.max_dpos, axis_angle_to_matrix(a[3:6] * self.cfg.max_drot) @ R
 
     def target_to_delta(self, data: mujoco.MjData, p_target: np.ndarray, R_target: np.ndarray) -> np.ndarray:
         """Delta arm action [6] that reaches (p*, R*) from the measured pose, clipped to [-1, 1]."""
         p, R = data.site_xpos[self.site_id], data.site_xmat[self.site_id].reshape(3, 3)
         dp = (p_target - p) / self.cfg.max_dpos
-        rv = matrix_to_rotvec(R_target @ R.T)
+        rv = matrix_to_axis_angle(R_target @ R.T)
         return clip_unit(np.concatenate([dp, rv / self.cfg.max_drot]))
 
     def set_target(self, data: mujoco.MjData, p_target: np.ndarray, R_target: np.ndarray) -> None:

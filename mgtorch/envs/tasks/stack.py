@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtorch.envs.base import quat_wxyz_to_xyzw
 from mgtorch.envs.registry import register_task
 from mgtorch.envs.task import SubtaskSpec, Task
 from mgtorch.errors import ConfigError
+from mgtorch.geometry_np import quat_wxyz_to_xyzw
 
 TABLE_Z = 0.8
 HALF_A, HALF_B = 0.02, 0.025
