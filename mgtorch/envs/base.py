@@ -93,11 +93,10 @@ class ManipulationEnv:
         if physics_hz % cfg.control_hz:
             raise ConfigError(f"control_hz={cfg.control_hz} must divide the physics rate {physics_hz} Hz")
         self.n_substeps = physics_hz // cfg.control_hz
-        self.arm_qpos = np.array([m.joint(j).qposadr[0] for j in ARM_JOINTS])
-        self.arm_dofs = np.array([m.joint(j).dofadr[0] for j in ARM_JOINTS])
-        self.finger_qpos = np.array([m.joint(j).qposadr[0] for j in FINGER_JOINTS])
-        self.finger_dofs = np.array([m.joint(j).dofadr[0] for j in FINGER_JOINTS])
-        self.controller = OSCController(m, cfg.controller, self.arm_dofs, Q_HOME)
+        self.controller = OSCController(m, cfg.controller, ARM_JOINTS, Q_HOME)
+        self.arm_qpos, self.arm_dofs = self.controller.qpos_ids, self.controller.dof_ids  # qpos / qvel indices
+        self.finger_qpos = m.jnt_qposadr[[m.joint(j).id for j in FINGER_JOINTS]]
+        self.finger_dofs = m.jnt_dofadr[[m.joint(j).id for j in FINGER_JOINTS]]
         self.site_id = self.controller.site_id
         # The eef quaternion's sign reference: the site's orientation at the home joint angles (gripper down).
         home = mujoco.MjData(m)
@@ -269,7 +268,8 @@ class ManipulationEnv:
         the previous sign keeps every episode's observations continuous; observing the same state twice gives
         the same value.
         """
-        q = quat_hemisphere(np.asarray(q_wxyz, dtype=np.float64), self._last_quats.get(key, ref_wxyz))
+        # a copy: q_wxyz may be a view of MuJoCo's data (xquat), which the next step overwrites in place
+        q = quat_hemisphere(np.array(q_wxyz, dtype=np.float64), self._last_quats.get(key, ref_wxyz))
         self._last_quats[key] = q
         return q
 

@@ -36,7 +36,7 @@ a[6] is the gripper: -1 open, +1 closed (continuous values interpolate the finge
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -96,8 +96,9 @@ NULL_ACTUATORS = tuple(f"null_j{i}" for i in range(1, 8))
 class OSCController:
     """Turns delta or absolute pose commands into the target frame and gripper command of a Panda scene."""
 
-    def __init__(self, model: mujoco.MjModel, cfg: ControllerConfig, arm_dof_ids: np.ndarray,
+    def __init__(self, model: mujoco.MjModel, cfg: ControllerConfig, arm_joints: Sequence[str],
                  q_home: np.ndarray) -> None:
+        """arm_joints: the 7 arm hinge names, base to wrist; q_home [7]: the posture the null space pulls to."""
         self.model = model
         self.cfg = cfg
         self.site_id = model.site("grip_site").id
@@ -105,7 +106,11 @@ class OSCController:
         self.gripper_act = model.actuator("gripper").id
         self.arm_acts = np.array([model.actuator(n).id for n in ARM_ACTUATORS])
         self.null_acts = np.array([model.actuator(n).id for n in NULL_ACTUATORS])
-        self.dof_ids = arm_dof_ids
+        # A joint's coordinates (qpos) and its velocities (qvel, Jacobian columns) are indexed apart: a free joint
+        # has 7 of the first and 6 of the second, so the two differ for every joint after one.
+        joint_ids = np.array([model.joint(name).id for name in arm_joints])
+        self.qpos_ids = model.jnt_qposadr[joint_ids]
+        self.dof_ids = model.jnt_dofadr[joint_ids]
         self.q_home = q_home.copy()
         self._jac = np.zeros((6, model.nv))  # rows: translational, rotational Jacobian of the site
         self._damping = 1e-6 * np.eye(6)
@@ -204,7 +209,7 @@ class OSCController:
             return
         mujoco.mj_jacSite(self.model, data, self._jac[:3], self._jac[3:], self.site_id)
         J = self._jac[:, self.dof_ids]  # [6, 7]
-        q = data.qpos[self.dof_ids]
+        q = data.qpos[self.qpos_ids]
         tau0 = self.cfg.kp_null * (self.q_home - q)
         # N^T tau0 with N = I - J^+ J and J^+ = J^T (J J^T)^-1: one 6x6 solve instead of an SVD
         data.ctrl[self.null_acts] = tau0 - J.T @ np.linalg.solve(J @ J.T + self._damping, J @ tau0)
