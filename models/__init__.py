@@ -1,6 +1,5 @@
-"""Imitation policies: bc, bc_rnn (GMM head), diffusion. Importing this package fills the registry."""
+"""Imitation policies: bc, bc_rnn (GMM head), diffusion; `models.registry` lists them."""
 
-from models import bc, bc_rnn, diffusion  # noqa: F401  (each module registers its policy)
 from models.base import PolicyBase, PolicyConfig
 from models.bc import BCConfig, BCPolicy
 from models.bc_rnn import BCRNNConfig, BCRNNPolicy

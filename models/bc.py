@@ -8,7 +8,6 @@ import torch
 
 from models.base import PolicyBase, check_int, check_int_tuple
 from models.heads import HeadConfig, make_head, mlp
-from models.registry import register_policy
 
 
 @dataclasses.dataclass
@@ -33,7 +32,6 @@ class BCConfig(HeadConfig):
         return self.seq_len  # every step of the window is an independent (obs, action) pair
 
 
-@register_policy("bc", BCConfig)
 class BCPolicy(PolicyBase):
     """Memoryless policy: ``act`` maps the current observation to an action."""
 

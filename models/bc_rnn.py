@@ -15,7 +15,6 @@ from torch import nn
 from mgtorch.errors import DatasetError
 from models.base import PolicyBase, check_float, check_int
 from models.heads import HeadConfig, make_head
-from models.registry import register_policy
 
 
 @dataclasses.dataclass
@@ -40,7 +39,6 @@ class BCRNNConfig(HeadConfig):
         return self.seq_len
 
 
-@register_policy("bc_rnn", BCRNNConfig)
 class BCRNNPolicy(PolicyBase):
     """LSTM backbone + action head. ``act`` keeps ``(h, c)`` of shape ``[num_layers, B, hidden]``."""
 

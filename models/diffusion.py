@@ -20,7 +20,6 @@ import torch.nn.functional as F
 from mgtorch.errors import ConfigError, DatasetError
 from models.base import PolicyBase, PolicyConfig, check_choice, check_float, check_int, check_int_tuple
 from models.ema import EMA
-from models.registry import register_policy
 from models.unet1d import ConditionalUnet1D
 
 PREDICTION_TYPES = ("epsilon", "sample")
@@ -166,7 +165,6 @@ def _schedulers(cfg: DiffusionConfig) -> tuple[Any, Any]:
     return train, infer
 
 
-@register_policy("diffusion", DiffusionConfig)
 class DiffusionPolicy(PolicyBase):
     """Observation history + U-Net noise model + EMA copy; ``act`` pops from a queue of predicted actions."""
 

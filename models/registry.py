@@ -1,7 +1,4 @@
-"""The policy registry: a plain dict filled by a decorator next to each policy class.
-
-``models/__init__.py`` imports every policy module, so importing anything from ``models`` fills the dict.
-"""
+"""The policy registry: every shipped policy's config and module, listed once (mgtorch/registry.py)."""
 
 from __future__ import annotations
 
@@ -11,6 +8,7 @@ from typing import Any, NamedTuple
 
 from mgtorch.errors import ConfigError
 from mgtorch.registry import Registry
+from models import bc, bc_rnn, diffusion
 from models.base import PolicyBase, PolicyConfig, config_from_dict
 
 
@@ -19,11 +17,16 @@ class PolicySpec(NamedTuple):
     policy_cls: type[PolicyBase]
 
 
-POLICIES: Registry[PolicySpec] = Registry("policy", "unknown policy {name!r}; known policies are {choices}")
+POLICIES: Registry[PolicySpec] = Registry("policy", {
+    "bc": PolicySpec(bc.BCConfig, bc.BCPolicy),
+    "bc_rnn": PolicySpec(bc_rnn.BCRNNConfig, bc_rnn.BCRNNPolicy),
+    "diffusion": PolicySpec(diffusion.DiffusionConfig, diffusion.DiffusionPolicy),
+}, unknown="unknown policy {name!r}; known policies are {choices}")
 
 
 def register_policy(name: str, config_cls: type[PolicyConfig]) -> Callable[[type[PolicyBase]], type[PolicyBase]]:
-    """Class decorator: ``@register_policy("bc", BCConfig)`` above ``class BCPolicy(PolicyBase)``."""
+    """Class decorator for a policy of one's own: ``@register_policy("mine", MyConfig)`` above
+    ``class MyPolicy(PolicyBase)``."""
 
     def decorate(policy_cls: type[PolicyBase]) -> type[PolicyBase]:
         if name in POLICIES:

@@ -11,15 +11,13 @@ import numpy as np
 import pytest
 import torch
 
-from mgtorch.adapt.base import ADAPTERS, adapter_from_config, get_adapter
 from mgtorch.adapt.dmp_adapter import DMPAdapter
+from mgtorch.adapt.registry import ADAPTERS, adapter_from_config, get_adapter
 from mgtorch.adapt.transform import SegmentTransform
 from mgtorch.datagen.config import AdaptConfig, GenerateConfig
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.errors import ConfigError, UnknownNameError
 from mgtorch.geometry import axis_angle_to_matrix
-
-get_adapter("replay")  # importing the built-in methods fills ADAPTERS before the registry test is collected
 
 
 def random_poses(rng: np.random.Generator, *shape: int) -> np.ndarray:

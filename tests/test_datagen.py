@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mgtorch.adapt.base import get_adapter
+from mgtorch.adapt.registry import get_adapter
 from mgtorch.data.robomimic_io import read_episode
 from mgtorch.datagen.config import DatagenConfig, GenerateConfig
 from mgtorch.datagen.generator import generate_attempt, transit_poses

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 import torch
 
-from mgtorch.adapt.base import get_adapter
 from mgtorch.adapt.dmp_adapter import CONTROL_DT
+from mgtorch.adapt.registry import get_adapter
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.geometry import axis_angle_to_matrix
 from tests.sources import recorded_source

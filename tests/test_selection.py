@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mgtorch.adapt.base import get_adapter
+from mgtorch.adapt.registry import get_adapter
 from mgtorch.datagen.selection import (
     SELECTION,
     SelectionContext,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from mgtorch.adapt.base import get_adapter
+from mgtorch.adapt.registry import get_adapter
 from mgtorch.datagen.selection import nearest_symmetric_frame, pose_distance, symmetry_turns
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.geometry import axis_angle_to_matrix

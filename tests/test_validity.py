@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from mgtorch.adapt.base import adapter_from_config
+from mgtorch.adapt.registry import adapter_from_config
 from mgtorch.data.robomimic_io import Episode, write_dataset
 from mgtorch.datagen.config import AdaptConfig, DatagenConfig, GenerateConfig, TaskConfig
 from mgtorch.datagen.generator import generate_attempt

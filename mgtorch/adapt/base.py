@@ -1,4 +1,5 @@
-"""Adaptation methods: how a source segment becomes targets in the new scene. One registry, chosen by `adapt=`.
+"""Adaptation methods: how a source segment becomes targets in the new scene, chosen by `adapt=` from the one
+registry in `mgtorch/adapt/registry.py`.
 
 An adapter turns a source segment (its controller target poses and the reference object's pose at the segment
 start) into a `SegmentPlan`; the generator asks the plan for the k-th target pose at every control tick and
@@ -11,8 +12,6 @@ from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING
 
 import numpy as np
-
-from mgtorch.registry import Registry
 
 if TYPE_CHECKING:
     from mgtorch.datagen.config import AdaptConfig
@@ -69,27 +68,3 @@ class Adapter(ABC):
              object_name: str | None, frame_offset: np.ndarray | None = None) -> SegmentPlan:
         """frame_offset [4, 4]: the object frame used, in the object body's frame (a symmetric object's chosen
         equivalent: T_obj_now is the body pose times it). Methods that re-read the object online apply it."""
-
-
-ADAPTERS: Registry[type[Adapter]] = Registry("adaptation method")
-register_adapter = ADAPTERS.register
-
-
-def adapter_names() -> list[str]:
-    """Every registered adaptation method (importing the modules that register them)."""
-    import mgtorch.adapt.dmp_adapter  # noqa: F401  (registers)
-    import mgtorch.adapt.replay  # noqa: F401
-    import mgtorch.adapt.transform  # noqa: F401
-
-    return sorted(ADAPTERS)
-
-
-def get_adapter(name: str, **kwargs: object) -> Adapter:
-    adapter_names()
-    return ADAPTERS.lookup(name)(**kwargs)
-
-
-def adapter_from_config(cfg: AdaptConfig) -> Adapter:
-    """The adapter of a generation config's `adapt` group, with its options (`adapt.frame` for dmp)."""
-    adapter_names()
-    return ADAPTERS.lookup(cfg.name).from_config(cfg)

@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from mgtorch.adapt.base import Adapter, ArrayPlan, SegmentPlan, register_adapter
+from mgtorch.adapt.base import Adapter, ArrayPlan, SegmentPlan
 from mgtorch.adapt.dmp import DMPConfig, PoseDMP, PoseDMPState
 from mgtorch.datagen.config import DMP_FRAMES, AdaptConfig
 from mgtorch.envs.base import ManipulationEnv
@@ -114,7 +114,6 @@ def _check_frame(frame: str) -> None:
         raise ConfigError(f"adapt.frame={frame!r} is not one of {list(DMP_FRAMES)}")
 
 
-@register_adapter("dmp")
 class DMPAdapter(Adapter):
     """frame: "object" or "world", the frame the DMP integrates in (module docstring)."""
 

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from mgtorch.adapt.base import Adapter, ArrayPlan, SegmentPlan, register_adapter
+from mgtorch.adapt.base import Adapter, ArrayPlan, SegmentPlan
 from mgtorch.geometry import pose_compose, pose_inverse
 
 
@@ -24,7 +24,6 @@ class SegmentTransform(nn.Module):
         return T_delta.unsqueeze(-3) @ T_src
 
 
-@register_adapter("transform")
 class TransformAdapter(Adapter):
     def __init__(self) -> None:
         self.module = SegmentTransform()

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mgtorch.adapt.base import adapter_from_config
+from mgtorch.adapt.registry import adapter_from_config
 from mgtorch.data.robomimic_io import DatasetWriter, Episode, list_demos, read_episode
 from mgtorch.datagen.config import GenerateConfig
 from mgtorch.datagen.generator import generate_attempt

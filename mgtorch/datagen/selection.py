@@ -1,4 +1,4 @@
-"""Source segment selection strategies (MimicGen), one registry.
+"""Source segment selection strategies (MimicGen), listed in one registry at the end of this module.
 
 Each strategy returns the index of the source demo to use for a subtask, given the candidates' segment start
 poses and the current scene. `nearest_neighbor_robot_distance` measures how far the robot would have to travel,
@@ -33,9 +33,6 @@ class SelectionContext:
 
 
 Strategy = Callable[[SelectionContext, np.random.Generator], int]
-SELECTION: Registry[Strategy] = Registry("selection strategy")
-register_selection = SELECTION.register
-get_selection = SELECTION.lookup
 
 
 def symmetry_turns(n: int) -> np.ndarray:
@@ -83,12 +80,10 @@ def _choose_among_nearest(dist: np.ndarray, k: int, rng: np.random.Generator) ->
     return int(nearest[rng.integers(k)])
 
 
-@register_selection("random")
 def select_random(ctx: SelectionContext, rng: np.random.Generator) -> int:
     return int(rng.integers(len(ctx.src_eef_poses)))
 
 
-@register_selection("nearest_neighbor_object")
 def select_nearest_object(ctx: SelectionContext, rng: np.random.Generator) -> int:
     """Uniform among the nn_k sources whose reference object pose is closest to the current one."""
     if ctx.src_object_poses is None or ctx.cur_object_pose is None:
@@ -97,9 +92,17 @@ def select_nearest_object(ctx: SelectionContext, rng: np.random.Generator) -> in
     return _choose_among_nearest(d, ctx.nn_k, rng)
 
 
-@register_selection("nearest_neighbor_robot_distance")
 def select_nearest_robot(ctx: SelectionContext, rng: np.random.Generator) -> int:
     """Uniform among the nn_k sources whose transformed segment start is closest to where the end-effector's
     transit starts (the distance it would travel; the end-effector has no symmetry, so plain frames)."""
     d = pose_distance(transformed_start_poses(ctx), ctx.cur_eef_pose, ctx.pos_weight, ctx.rot_weight)
     return _choose_among_nearest(d, ctx.nn_k, rng)
+
+
+SELECTION: Registry[Strategy] = Registry("selection strategy", {
+    "random": select_random,
+    "nearest_neighbor_object": select_nearest_object,
+    "nearest_neighbor_robot_distance": select_nearest_robot,
+})
+register_selection = SELECTION.register
+get_selection = SELECTION.lookup

@@ -2,7 +2,7 @@
 
 Each script approaches, grasps, transports and places with per-demo variation drawn from `rng`: approach and
 lift heights, speeds, small lateral via-point offsets and pauses. They drive the environment's controller with
-delta actions at 20 Hz through `mgtorch.demos.motion`.
+delta actions at 20 Hz through `mgtorch.demos.motion`. `SCRIPTS`, at the end, maps each task to its script.
 """
 
 from __future__ import annotations
@@ -26,9 +26,6 @@ def _wrap(a: float) -> float:
 
 
 Script = Callable[[ManipulationEnv, np.random.Generator], Iterator[np.ndarray]]
-SCRIPTS: Registry[Script] = Registry("demonstrator", "no scripted demonstrator for task {name!r}; available: {choices}")
-register_script = SCRIPTS.register
-get_script = SCRIPTS.lookup
 
 
 def _pause(env: ManipulationEnv, rng: np.random.Generator, gripper: float) -> Iterator[np.ndarray]:
@@ -59,7 +56,6 @@ def _clear_grasp_yaw(obj_yaw: float, hand_yaw: float, to_obstacle: np.ndarray) -
     return best
 
 
-@register_script("stack")
 def stack_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np.ndarray]:
     speed = rng.uniform(0.012, 0.022)
     TA = env.object_pose("cubeA")
@@ -117,7 +113,6 @@ def _square_wrist_plan(env: ManipulationEnv, nut_yaw: float, peg_yaw: float) -> 
     return best
 
 
-@register_script("square")
 def square_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np.ndarray]:
     """Grasp the handle, carry the nut over the peg with the handle turned towards the robot (keeps the far
     side of the ring within reach), line the ring up with the peg, lower it, let go."""
@@ -147,3 +142,10 @@ def square_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np
     yield from hold(env, OPEN, int(rng.integers(6, 10)))
     p = env.eef_pose()[:3, 3]
     yield from move_to(env, p + np.array([0, 0, rng.uniform(0.05, 0.1)]), R_ins, OPEN, speed)
+
+
+# task name -> its demonstrator
+SCRIPTS: Registry[Script] = Registry("demonstrator", {"square": square_script, "stack": stack_script},
+                                     unknown="no scripted demonstrator for task {name!r}; available: {choices}")
+register_script = SCRIPTS.register
+get_script = SCRIPTS.lookup

@@ -1,43 +1,37 @@
-"""The task registry: a plain dict filled by the `@register_task` decorator in each task module."""
+"""The task registry: every shipped task, listed once.
+
+Adding a task: a module in `mgtorch/envs/tasks/` with its `Task` subclass (its `name` set) and its MJCF beside
+it, imported and listed below; a task of one's own can also be added with `@register_task("name")`.
+"""
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
 from collections.abc import Callable
 
 from mgtorch.envs.task import Task
+from mgtorch.envs.tasks import square, stack
 from mgtorch.errors import UnknownNameError
+from mgtorch.registry import Registry
 
-TASKS: dict[str, type[Task]] = {}
+TASKS: Registry[type[Task]] = Registry(
+    "task", {task.name: task for task in (square.Square, stack.Stack)},
+    unknown="unknown task {name!r}; registered tasks: {choices}")
 
 
 def register_task(name: str) -> Callable[[type[Task]], type[Task]]:
-    """Class decorator: make a Task subclass available under `name`."""
+    """Class decorator: make a Task subclass available under `name` (and set its `name`)."""
 
     def deco(cls: type[Task]) -> type[Task]:
-        if name in TASKS and TASKS[name] is not cls:
-            raise ValueError(f"task {name!r} is registered twice")
+        TASKS.add(name, cls)
         cls.name = name
-        TASKS[name] = cls
         return cls
 
     return deco
 
 
-def _import_task_modules() -> None:
-    import mgtorch.envs.tasks as pkg
-
-    for info in pkgutil.iter_modules(pkg.__path__):
-        importlib.import_module(f"{pkg.__name__}.{info.name}")
-
-
 def get_task(name: str, variant: str | None = None) -> Task:
     """Instantiate the registered task `name`, checking `variant` if given."""
-    _import_task_modules()
-    if name not in TASKS:
-        raise UnknownNameError(f"unknown task {name!r}; registered tasks: {sorted(TASKS)}")
-    task = TASKS[name]()
+    task = TASKS.lookup(name)()
     if variant is not None and variant not in task.variants:
         raise UnknownNameError(
             f"task {name!r} has no variant {variant!r}; its variants are {list(task.variants)}")
@@ -45,5 +39,4 @@ def get_task(name: str, variant: str | None = None) -> Task:
 
 
 def task_names() -> list[str]:
-    _import_task_modules()
-    return sorted(TASKS)
+    return TASKS.names()

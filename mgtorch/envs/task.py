@@ -1,7 +1,7 @@
 """What a task declares: its scene, objects, reset distributions, subtasks, signals and success predicate.
 
-Adding a task means writing one module in `mgtorch/envs/tasks/` (a `Task` subclass plus its MJCF beside it) and
-decorating the class with `@register_task("name")`; see `mgtorch/envs/registry.py`.
+Adding a task means writing one module in `mgtorch/envs/tasks/` (a `Task` subclass with its `name`, plus its MJCF
+beside it) and listing the class in `mgtorch/envs/registry.py`.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ class SubtaskSpec:
 class Task(ABC):
     """Base class of every task. Subclasses set the class attributes and implement the abstract methods."""
 
-    name: str = ""
+    name: str = ""  # the registry's key (mgtorch/envs/registry.py)
     xml_file: Path
     objects: tuple[str, ...] = ()  # names of the bodies whose poses datagen_info records
     variants: tuple[str, ...] = ("D0",)

@@ -19,7 +19,7 @@ import torch
 from torch.utils.data import default_collate
 from tqdm import tqdm
 
-from mgtorch.adapt.base import adapter_names
+from mgtorch.adapt.registry import adapter_names
 from mgtorch.datagen.config import TaskConfig
 from mgtorch.envs.registry import get_task
 from mgtorch.errors import ConfigError, DatasetError

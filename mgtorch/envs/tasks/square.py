@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtorch.envs.registry import register_task
 from mgtorch.envs.task import SubtaskSpec, Task
 from mgtorch.envs.tasks.stack import place_free_body, pose_obs, sample_clear_of
 
@@ -49,8 +48,8 @@ def _set_fixture(env, body: str, xy: np.ndarray, yaw: float = 0.0) -> None:
     env.data.mocap_quat[mid] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
 
 
-@register_task("square")
 class Square(Task):
+    name = "square"
     xml_file = Path(__file__).with_name("square.xml")
     objects = ("nut", "peg")
     variants = ("D0", "D1", "D2")

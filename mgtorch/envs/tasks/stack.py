@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtorch.envs.registry import register_task
 from mgtorch.envs.task import SubtaskSpec, Task
 from mgtorch.errors import ConfigError
 from mgtorch.geometry_np import quat_wxyz_to_xyzw
@@ -55,8 +54,8 @@ def pose_obs(env, name: str) -> tuple[np.ndarray, np.ndarray]:
     return env.data.xpos[b].copy(), quat_wxyz_to_xyzw(q)
 
 
-@register_task("stack")
 class Stack(Task):
+    name = "stack"
     xml_file = Path(__file__).with_name("stack.xml")
     objects = ("cubeA", "cubeB")
     variants = ("D0", "D1")
