@@ -10,8 +10,9 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from mgtorch.cli import register_schema, run_cli, to_typed
-from mgtorch.datagen.config import AdaptConfig, DatagenConfig, GenerateConfig, TaskConfig
+from mgtorch.datagen.config import AdaptConfig, DatagenConfig, GenerateConfig
 from mgtorch.datagen.runner import resolve_paths, run_generation
+from mgtorch.envs.config import TaskConfig
 
 ConfigStore.instance().store(name="generate_schema", node=GenerateConfig)
 register_schema(TaskConfig, AdaptConfig, DatagenConfig)

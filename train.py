@@ -18,7 +18,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from mgtorch.cli import register_schema, run_cli, to_typed
-from mgtorch.datagen.config import TaskConfig
+from mgtorch.envs.config import TaskConfig
 from mgtorch.training.trainer import DataConfig, PolicySelect, TrainConfig, evaluate_checkpoint, train
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)

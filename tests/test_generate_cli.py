@@ -19,7 +19,7 @@ import h5py
 import numpy as np
 import pytest
 
-from mgtorch.datagen.config import SUCCESS_HOLD_STEPS
+from mgtorch.demos.record import SUCCESS_HOLD_STEPS
 from mgtorch.envs.base import ManipulationEnv
 from tests.sources import NUM_SOURCES
 

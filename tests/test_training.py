@@ -128,7 +128,7 @@ def test_cli_trains_and_evaluates(demo_file: Path, tmp_path: Path) -> None:
 
 
 def test_checkpoint_task_takes_the_recorded_task_unless_the_command_line_sets_it() -> None:
-    from mgtorch.datagen.config import TaskConfig
+    from mgtorch.envs.config import TaskConfig
     from mgtorch.training.trainer import checkpoint_task
 
     cfg = TrainConfig(task=TaskConfig(name="stack", variant="D2", perturb="none"))

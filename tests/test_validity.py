@@ -17,7 +17,7 @@ import torch
 
 from mgtorch.adapt.registry import adapter_from_config
 from mgtorch.data.robomimic_io import Episode, write_dataset
-from mgtorch.datagen.config import AdaptConfig, DatagenConfig, GenerateConfig, TaskConfig
+from mgtorch.datagen.config import AdaptConfig, DatagenConfig, GenerateConfig
 from mgtorch.datagen.generator import generate_attempt
 from mgtorch.datagen.runner import attempt_seed, run_generation
 from mgtorch.datagen.source import load_source_demos
@@ -32,6 +32,7 @@ from mgtorch.datagen.validity import (
     measure_file,
 )
 from mgtorch.envs.base import ARM_JOINTS, EnvConfig, ManipulationEnv
+from mgtorch.envs.config import TaskConfig
 from mgtorch.envs.controller import ControllerConfig
 from mgtorch.errors import DatasetError
 

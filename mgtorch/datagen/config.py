@@ -4,11 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from mgtorch.demos.record import SUCCESS_HOLD_STEPS
+from mgtorch.envs.config import TaskConfig
 from mgtorch.errors import ConfigError
-
-# steps a demo goes on after the task first succeeds: robosuite's human-demo collection goes on 10, so the data
-# show the release (the scripted source demos use it too: mgtorch.demos.record.record_source_demos)
-SUCCESS_HOLD_STEPS = 10
 
 
 @dataclass
@@ -28,9 +26,9 @@ class DatagenConfig:
     transit_noise: float = 0.0  # action noise during interpolation (0: none)
     action_noise: float = 0.05  # Gaussian sigma on the 6 arm action dims
     stop_on_success: bool = True  # end an attempt once it has succeeded (false: execute every segment to its end)
-    # steps an attempt goes on after its first success before it ends; it also applies to source demos recorded by
-    # the scripted demonstrator (data/source/<task>_D0_hold<N>.hdf5; N = 0: <task>_D0.hdf5, demos that end on the
-    # first success)
+    # steps an attempt goes on after its first success before it ends (robosuite's human demos go on 10, so the
+    # data show the release); it also applies to source demos recorded by the scripted demonstrator
+    # (data/source/<task>_D0_hold<N>.hdf5; N = 0: <task>_D0.hdf5, demos that end on the first success)
     success_hold_steps: int = SUCCESS_HOLD_STEPS
     abort_on_constraint: bool = False  # abort as soon as a subtask's held object slips (DynaMimicGen)
     # use the task's declared object symmetries (Task.symmetries): of an n-fold symmetric object's equivalent
@@ -60,13 +58,6 @@ class DatagenConfig:
                                       f"0 <= lo <= hi, got {r}")
             if tuple(self.subtask_term_offset_range[-1]) != (0, 0):
                 raise ConfigError("datagen.subtask_term_offset_range: the last subtask's range must be [0, 0]")
-
-
-@dataclass
-class TaskConfig:
-    name: str = "stack"
-    variant: str = "D0"
-    perturb: str = "none"
 
 
 # frames adapt=dmp may integrate its DMP in (mgtorch/adapt/dmp_adapter.py)

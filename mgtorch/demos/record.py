@@ -14,10 +14,13 @@ import numpy as np
 from tqdm import tqdm
 
 from mgtorch.data.robomimic_io import DatasetWriter, Episode
-from mgtorch.datagen.config import SUCCESS_HOLD_STEPS
 from mgtorch.demos.scripted import get_script
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.errors import ConfigError, SimulationError
+
+# steps a demo goes on after the task first succeeds: robosuite's human-demo collection goes on 10, so the data
+# show the release (generation's default too: DatagenConfig.success_hold_steps)
+SUCCESS_HOLD_STEPS = 10
 
 
 class EpisodeRecorder:

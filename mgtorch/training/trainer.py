@@ -20,7 +20,7 @@ from torch.utils.data import default_collate
 from tqdm import tqdm
 
 from mgtorch.adapt.registry import adapter_names
-from mgtorch.datagen.config import TaskConfig
+from mgtorch.envs.config import TaskConfig
 from mgtorch.envs.registry import get_task
 from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.training.dataset import SequenceDataset
