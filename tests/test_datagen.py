@@ -72,10 +72,23 @@ def test_generate_config_rejects_out_of_range(kwargs: dict, key: str) -> None:
         GenerateConfig(**kwargs)
 
 
-def test_configs_accept_defaults_and_edge_values() -> None:
-    DatagenConfig(action_noise=0.0, nn_k=1, subtask_term_offset_range=[[5, 10], [0, 0]])
-    DatagenConfig(action_noise=1.0, num_interpolation_steps=0)
-    GenerateConfig(workers=64, num_demos=1)
+def test_configs_keep_edge_values_and_default_to_mimicgens_knobs() -> None:
+    """The range checks admit their bounds and keep what they admit; the defaults are MimicGen's
+    (../shared/REFERENCE.md): nearest-neighbour object selection among 3, one source per attempt, 5
+    interpolation steps from the last target and no fixed steps, Gaussian noise 0.05 on the arm actions, the
+    offset range the task declares, and robosuite's 10-step success hold."""
+    edge = DatagenConfig(action_noise=0.0, nn_k=1, num_interpolation_steps=0, select_rot_weight=0.0,
+                         subtask_term_offset_range=[[5, 10], [0, 0]])
+    assert (edge.action_noise, edge.nn_k, edge.num_interpolation_steps, edge.select_rot_weight) == (0.0, 1, 0, 0.0)
+    assert edge.subtask_term_offset_range == [[5, 10], [0, 0]]
+    assert DatagenConfig(action_noise=1.0).action_noise == 1.0
+    run = GenerateConfig(workers=64, num_demos=1)
+    assert (run.workers, run.num_demos) == (64, 1)
+    d = DatagenConfig()
+    assert (d.selection, d.nn_k, d.select_src_per_subtask) == ("nearest_neighbor_object", 3, False)
+    assert (d.num_interpolation_steps, d.num_fixed_steps, d.interpolate_from_last_target) == (5, 0, True)
+    assert (d.action_noise, d.transit_noise, d.subtask_term_offset_range) == (0.05, 0.0, None)
+    assert d.success_hold_steps == 10 and d.stop_on_success
 
 
 # ------------------------------------------------------------------------------------- one attempt
@@ -151,10 +164,18 @@ def test_generate_source_path_names_the_hold() -> None:
 
 def test_generate_attempt_without_recording(stack_env: ManipulationEnv,
                                             stack_sources: list[SourceDemo]) -> None:
-    stack_env.reset(seed=7)
-    r = generate_attempt(stack_env, stack_sources, get_adapter("transform"), DatagenConfig(),
-                         np.random.default_rng(7), record=False)
-    assert r.recorder is None and r.num_steps > 0
+    """Recording only watches: the same scene and draws give the same attempt, step for step, without it."""
+    runs = []
+    for record in (True, False):
+        stack_env.reset(seed=7)
+        r = generate_attempt(stack_env, stack_sources, get_adapter("transform"), DatagenConfig(),
+                             np.random.default_rng(7), record=record)
+        runs.append((r, stack_env.get_state()))
+    (recorded, end_recorded), (bare, end_bare) = runs
+    assert bare.recorder is None and recorded.recorder is not None and bare.num_steps > 0
+    assert (bare.success, bare.num_steps, bare.subtask_steps, bare.src_demo_indices) == (
+        recorded.success, recorded.num_steps, recorded.subtask_steps, recorded.src_demo_indices)
+    np.testing.assert_array_equal(end_bare, end_recorded)
 
 
 def test_generate_attempt_offset_ranges_must_match_subtasks(stack_env: ManipulationEnv,

@@ -71,14 +71,28 @@ def recorded(request: pytest.FixtureRequest,
     return task, path, stats
 
 
-def test_recorder_stats(recorded: tuple[str, Path, RecordStats]) -> None:
+def test_recorder_stats_account_for_every_attempt(recorded: tuple[str, Path, RecordStats]) -> None:
+    """Attempt i resets with seed i: the kept demos' seeds and the dropped attempts together are exactly
+    range(num_attempts), each dropped seed really fails when its attempt is run again (or goes unstable: a
+    problematic one), and the rate is kept / attempts."""
     task, path, stats = recorded
     assert stats.path == path and path.is_file()
     assert not path.with_name(path.name + ".partial").exists(), "the partial file was not moved into place"
-    assert stats.num_demos == NUM_DEMOS
-    assert stats.num_attempts >= stats.num_demos
-    assert 0 <= stats.num_problematic <= stats.num_attempts - stats.num_demos
-    assert 0 < stats.success_rate <= 1
+    with h5py.File(path, "r") as f:
+        kept = sorted(int(f["data"][name].attrs["seed"]) for name in f["data"])
+    assert len(kept) == stats.num_demos == NUM_DEMOS
+    dropped = sorted(set(range(stats.num_attempts)) - set(kept))
+    assert kept[-1] == stats.num_attempts - 1 and len(dropped) == stats.num_attempts - stats.num_demos
+    assert stats.success_rate == stats.num_demos / stats.num_attempts
+    env, script, problematic = make_env(task, "D0"), get_script(task), 0
+    for seed in dropped:
+        env.reset(seed=seed)
+        try:
+            _, ok = run_actions(env, script(env, np.random.default_rng([0, seed, 1])), env.task.horizon)
+        except SimulationError:
+            ok, problematic = False, problematic + 1
+        assert not ok, f"{task}: the attempt with seed {seed} succeeds but was dropped"
+    assert problematic == stats.num_problematic
 
 
 def test_robomimic_layout(recorded: tuple[str, Path, RecordStats]) -> None:

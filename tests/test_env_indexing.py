@@ -17,6 +17,7 @@ from mgtorch.envs.base import ARM_JOINTS, Q_HOME, ManipulationEnv
 from mgtorch.envs.controller import ControllerConfig, OSCController
 from mgtorch.envs.registry import TASKS
 from mgtorch.envs.tasks.stack import Stack
+from tests.layouts import OBJECT_OBS
 
 
 def objects_first_xml(tmp_path: Path) -> Path:
@@ -88,10 +89,11 @@ def test_object_quaternion_sign_follows_the_previous_observation_not_mujocos_buf
     """Writing -q for a cube's free joint (the same rotation) must not flip its observed quaternion: the sign
     reference is the previous observation, a copy, not a view of MuJoCo's xquat that the write changes too."""
     env = ManipulationEnv(task="stack")
+    iq = OBJECT_OBS["stack"][1]["cubeA"][1]
     for seed in range(4):  # scenes whose first observation keeps MuJoCo's sign, and ones where it flips
         obs = env.reset(seed=seed)
-        qa = obs["object"][3:7]
+        qa = obs["object"][iq:iq + 4]
         adr = env.model.jnt_qposadr[env.model.body("cubeA").jntadr[0]]
         env.data.qpos[adr + 3:adr + 7] *= -1.0
         mujoco.mj_forward(env.model, env.data)
-        np.testing.assert_allclose(env.observation()["object"][3:7], qa, atol=1e-12)
+        np.testing.assert_allclose(env.observation()["object"][iq:iq + 4], qa, atol=1e-12)

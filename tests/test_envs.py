@@ -16,6 +16,7 @@ from mgtorch import geometry as g
 from mgtorch.envs.base import ManipulationEnv, make_env
 from mgtorch.envs.registry import get_task, task_names
 from mgtorch.errors import ConfigError, UnknownNameError
+from tests.layouts import OBJECT_OBS
 
 CASES = [(task, variant) for task in task_names() for variant in get_task(task).variants]
 IDS = [f"{t}-{v}" for t, v in CASES]
@@ -29,11 +30,6 @@ ROBOT_OBS = {  # robomimic low-dim key -> shape
     "robot0_joint_pos_cos": (7,),
     "robot0_joint_pos_sin": (7,),
     "robot0_joint_vel": (7,),
-}
-# flat `object` observation of the known tasks: size, and where each object's position and quaternion start
-OBJECT_OBS = {
-    "stack": (23, {"cubeA": (0, 3), "cubeB": (7, 10)}),
-    "square": (20, {"nut": (0, 3), "peg": (10, 13)}),
 }
 
 

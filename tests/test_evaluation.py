@@ -18,14 +18,6 @@ from mgtorch.training.evaluation import evaluate, rollout_successes
 from models.registry import make_policy
 
 
-def test_evaluate_returns_a_rate(demo_file: Path) -> None:
-    ds = SequenceDataset(demo_file, seq_len=1)
-    policy = make_policy("bc", None, ds.obs_dim, ds.action_dim)
-    policy.fit_normalizers(*ds.all_steps())
-    rate = evaluate(policy, "stack", "D0", episodes=1, horizon=20, seed=0)
-    assert 0.0 <= rate <= 1.0
-
-
 class _Replay(torch.nn.Module):
     """Replays recorded demos open loop, one per batch row: episode k of an evaluation gets demo k's actions."""
 
@@ -49,15 +41,41 @@ class _Replay(torch.nn.Module):
         return torch.from_numpy(np.stack(rows))
 
 
-def test_batched_rollouts_are_the_sequential_ones(demo_file: Path) -> None:
-    """Scripted demos recorded from reset seeds 0, 1, 2 replay to success whether their rollouts run one at a
-    time or in lockstep batches; an episode that ended stops stepping while the rest of its batch goes on."""
+def _demo_actions(demo_file: Path) -> tuple[list[np.ndarray], list[int]]:
+    """The scripted demos' actions (recorded from reset seeds 0, 1, 2, the scenes an evaluation with seed 0 resets
+    to) and the step each first succeeds at (a rollout ends there; a demo goes on success_hold_steps more)."""
     with h5py.File(demo_file) as f:
         names = sorted(f["data"], key=lambda n: int(n.split("_")[1]))
         assert [int(f["data"][n].attrs["seed"]) for n in names] == [0, 1, 2]
         actions = [f["data"][n]["actions"][:] for n in names]
-        # a rollout ends at the first success; the demos go on success_hold_steps more steps
         lengths = [int(np.argmax(f["data"][n]["rewards"][:])) + 1 for n in names]
+    return actions, lengths
+
+
+def test_evaluate_reports_the_fraction_of_rollouts_that_succeed(demo_file: Path) -> None:
+    """Replaying each scene's successful demo open loop scores 1.0; a policy that sends zeros (the arm holds
+    still, the gripper half closed) scores 0.0 at the task's full horizon; zeros in one of the three scenes, 2/3.
+    Each run gets a new replay policy, since a replay counts its resets to know which demos a batch gets."""
+    actions, lengths = _demo_actions(demo_file)
+    obs_dim = SequenceDataset(demo_file).obs_dim
+    horizon = max(lengths) + 20
+    zeros = np.zeros((1, 7))
+    assert evaluate(_Replay(actions, 3, obs_dim), "stack", "D0", episodes=3, horizon=horizon, seed=0) == 1.0
+    assert evaluate(_Replay([zeros] * 3, 3, obs_dim), "stack", "D0", episodes=3, seed=0) == 0.0
+    mixed = [actions[0], zeros, actions[2]]
+    assert evaluate(_Replay(mixed, 3, obs_dim), "stack", "D0", episodes=3, horizon=horizon, seed=0) == pytest.approx(
+        2 / 3)
+    assert evaluate(_Replay(actions, 3, obs_dim), "stack", "D0", episodes=0) == 0.0  # nothing rolled out
+    ds = SequenceDataset(demo_file, seq_len=1)  # a real network through the same path: 20 steps cannot stack
+    policy = make_policy("bc", None, ds.obs_dim, ds.action_dim)
+    policy.fit_normalizers(*ds.all_steps())
+    assert evaluate(policy, "stack", "D0", episodes=2, horizon=20, seed=0) == 0.0
+
+
+def test_batched_rollouts_are_the_sequential_ones(demo_file: Path) -> None:
+    """Scripted demos recorded from reset seeds 0, 1, 2 replay to success whether their rollouts run one at a
+    time or in lockstep batches; an episode that ended stops stepping while the rest of its batch goes on."""
+    actions, lengths = _demo_actions(demo_file)
     assert all(n < len(a) for n, a in zip(lengths, actions, strict=True))
     assert len(set(lengths)) > 1  # so some rows end before the others in a batch
     obs_dim = SequenceDataset(demo_file).obs_dim  # what the rollouts must hand the policy

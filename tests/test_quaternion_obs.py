@@ -8,7 +8,7 @@ import pytest
 from mgtorch.demos.record import run_actions
 from mgtorch.demos.scripted import get_script
 from mgtorch.envs.base import make_env
-from tests.test_envs import OBJECT_OBS
+from tests.layouts import OBJECT_OBS
 
 
 @pytest.mark.parametrize("task", ["stack", "square"])

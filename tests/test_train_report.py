@@ -41,7 +41,8 @@ def test_sweep_report(generated_file: Path, tmp_path: Path) -> None:
     assert [s["seed"] for s in summaries] == [0, 1, 2]
     for s in summaries:
         assert (s["task"], s["variant"], s["policy"], s["adapt"]) == ("stack", "D0", "bc", "transform")
-        assert s["steps"] == 4 and s["eval_episodes"] == 2 and 0.0 <= s["best_success_rate"] <= 1.0
+        # 10-step rollouts cannot stack a cube: every evaluation scores 0
+        assert s["steps"] == 4 and s["eval_episodes"] == 2 and s["best_success_rate"] == s["success_rate"] == 0.0
         assert s["wall_time_s"] > 0
         assert (s["batch_size"], s["precision"], s["policy_config"]["hidden_dims"]) == (32, "fp32", [32])
     # Two more groups written by hand, with rates far from 0 so that the std is not trivially 0: the same policy

@@ -24,6 +24,7 @@ from mgtorch.training.state import batches_per_epoch, epoch_batches
 from mgtorch.training.trainer import DataConfig, PolicySelect, TrainConfig, train
 from models.checkpoint import load_policy
 from models.registry import POLICIES, make_config
+from tests.training_runs import records, tiny_cfg
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = {"diffusion": {"down_dims": [32, 64], "diffusion_step_embed_dim": 32, "num_inference_steps": 2,
@@ -96,7 +97,8 @@ def test_cli_trains_and_evaluates(demo_file: Path, tmp_path: Path) -> None:
                          text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     records = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
-    assert records[-1]["step"] == 5 and 0.0 <= records[-1]["success_rate"] <= 1.0
+    # 10 control steps (half a second) cannot grasp, lift and place a cube, whatever 5 steps of training learned
+    assert records[-1]["step"] == 5 and records[-1]["success_rate"] == 0.0
     assert (out / "last.pt").is_file() and (out / "best.pt").is_file()
     trained_on = {"name": "stack", "variant": "D0", "perturb": "dynamic"}
     for ckpt in ("best.pt", "last.pt"):  # each checkpoint records the task it was trained and evaluated in
@@ -109,7 +111,7 @@ def test_cli_trains_and_evaluates(demo_file: Path, tmp_path: Path) -> None:
     ev = evaluate()  # no task or horizon on the command line: the checkpoint's own (defaults: none, the task's)
     assert ev.returncode == 0, ev.stderr
     result = json.loads(ev.stdout.strip().splitlines()[-1])
-    assert 0.0 <= result["success_rate"] <= 1.0
+    assert result["success_rate"] == 0.0  # the checkpoint's 10-step horizon again: too short to stack
     assert (result["task"], result["variant"], result["perturb"], result["eval_horizon"]) == (
         "stack", "D0", "dynamic", 10)
     ev = evaluate("task.perturb=none", "eval_horizon=7")  # fields set on the command line win
@@ -150,27 +152,8 @@ def test_checkpoint_horizon_takes_the_recorded_horizon_unless_the_command_line_s
 
 
 # --- resume, wandb --------------------------------------------------------------------------------------------
-TINY = {"bc": {"hidden_dims": [32]},
-        "bc_rnn": {"rnn_hidden_dim": 16, "gmm_num_modes": 2, "seq_len": 4, "lr_schedule": "cosine",
-                   "lr_warmup_steps": 3},
-        "diffusion": {"down_dims": [16, 32], "diffusion_step_embed_dim": 16, "n_groups": 4, "horizon": 8,
-                      "n_action_steps": 4, "num_inference_steps": 2, "lr_warmup_steps": 3}}
-
-
 class Killed(Exception):
     """Stands in for SIGKILL: raised from on_step, so nothing after that step runs."""
-
-
-def tiny_cfg(name: str, data: Path, out: Path, **kwargs: object) -> TrainConfig:
-    values = {"steps": 12, "batch_size": 64, "eval_every": 0, "eval_episodes": 0, "ckpt_every": 4, "log_every": 1,
-              "wandb": "disabled", **kwargs}
-    cfg = TrainConfig(policy=PolicySelect(name, dict(TINY[name])), out=str(out), **values)  # type: ignore[arg-type]
-    cfg.data.path = str(data)
-    return cfg
-
-
-def records(out: Path) -> list[dict]:
-    return [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
 
 
 def kill_at(step: int) -> Callable[[int], None]:

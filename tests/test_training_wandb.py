@@ -10,7 +10,7 @@ import pytest
 
 from mgtorch.errors import ConfigError
 from mgtorch.training.trainer import TrainConfig, train
-from tests.test_training import records, tiny_cfg
+from tests.training_runs import records, tiny_cfg
 
 
 def test_wandb_mode_is_checked() -> None:

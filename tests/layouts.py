@@ -1,0 +1,9 @@
+"""The shipped tasks' flat `object` observation as the tests read it (not a test module itself)."""
+
+from __future__ import annotations
+
+# task -> (size, object -> (index of its position, index of its (x, y, z, w) quaternion))
+OBJECT_OBS = {
+    "stack": (23, {"cubeA": (0, 3), "cubeB": (7, 10)}),
+    "square": (20, {"nut": (0, 3), "peg": (10, 13)}),
+}
