@@ -36,13 +36,14 @@ a[6] is the gripper: -1 open, +1 closed (continuous values interpolate the finge
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from mgtorch.errors import ConfigError
+from mgtorch.geometry_np import axis_angle_to_matrix, matrix_to_axis_angle
 
 
 @dataclass
@@ -83,24 +84,6 @@ def clip_unit(x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     return np.minimum(np.maximum(x, -1.0, out=out), 1.0, out=out)
 
 
-def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
-    """exp map of a rotation vector [3] -> [3, 3] (MuJoCo's quaternion integrator, exact for any angle)."""
-    quat = np.array([1.0, 0.0, 0.0, 0.0])
-    mujoco.mju_quatIntegrate(quat, np.asarray(rv, dtype=np.float64), 1.0)
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, quat)
-    return R.reshape(3, 3)
-
-
-def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
-    """log map of a rotation [3, 3] -> rotation vector [3] with angle in [0, pi]."""
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=np.float64).ravel())
-    rv = np.zeros(3)
-    mujoco.mju_quat2Vel(rv, quat, 1.0)
-    return rv
-
-
 def _norm(v: np.ndarray) -> float:
     """np.linalg.norm of a vector (the same sqrt of the same dot product), without its Python wrapper."""
     return math.sqrt(v.dot(v))
@@ -113,8 +96,9 @@ NULL_ACTUATORS = tuple(f"null_j{i}" for i in range(1, 8))
 class OSCController:
     """Turns delta or absolute pose commands into the target frame and gripper command of a Panda scene."""
 
-    def __init__(self, model: mujoco.MjModel, cfg: ControllerConfig, arm_dof_ids: np.ndarray,
+    def __init__(self, model: mujoco.MjModel, cfg: ControllerConfig, arm_joints: Sequence[str],
                  q_home: np.ndarray) -> None:
+        """arm_joints: the 7 arm hinge names, base to wrist; q_home [7]: the posture the null space pulls to."""
         self.model = model
         self.cfg = cfg
         self.site_id = model.site("grip_site").id
@@ -122,7 +106,11 @@ class OSCController:
         self.gripper_act = model.actuator("gripper").id
         self.arm_acts = np.array([model.actuator(n).id for n in ARM_ACTUATORS])
         self.null_acts = np.array([model.actuator(n).id for n in NULL_ACTUATORS])
-        self.dof_ids = arm_dof_ids
+        # A joint's coordinates (qpos) and its velocities (qvel, Jacobian columns) are indexed apart: a free joint
+        # has 7 of the first and 6 of the second, so the two differ for every joint after one.
+        joint_ids = np.array([model.joint(name).id for name in arm_joints])
+        self.qpos_ids = model.jnt_qposadr[joint_ids]
+        self.dof_ids = model.jnt_dofadr[joint_ids]
         self.q_home = q_home.copy()
         self._jac = np.zeros((6, model.nv))  # rows: translational, rotational Jacobian of the site
         self._damping = 1e-6 * np.eye(6)
@@ -150,13 +138,13 @@ class OSCController:
         """Target pose (p*, R*) from a delta action [>= 6] against the measured pose."""
         a = clip_unit(action[:6])
         p, R = data.site_xpos[self.site_id], data.site_xmat[self.site_id].reshape(3, 3)
-        return p + a[:3] * self.cfg.max_dpos, rotvec_to_matrix(a[3:6] * self.cfg.max_drot) @ R
+        return p + a[:3] * self.cfg.max_dpos, axis_angle_to_matrix(a[3:6] * self.cfg.max_drot) @ R
 
     def target_to_delta(self, data: mujoco.MjData, p_target: np.ndarray, R_target: np.ndarray) -> np.ndarray:
         """Delta arm action [6] that reaches (p*, R*) from the measured pose, clipped to [-1, 1]."""
         p, R = data.site_xpos[self.site_id], data.site_xmat[self.site_id].reshape(3, 3)
         dp = (p_target - p) / self.cfg.max_dpos
-        rv = matrix_to_rotvec(R_target @ R.T)
+        rv = matrix_to_axis_angle(R_target @ R.T)
         return clip_unit(np.concatenate([dp, rv / self.cfg.max_drot]))
 
     def set_target(self, data: mujoco.MjData, p_target: np.ndarray, R_target: np.ndarray) -> None:
@@ -221,7 +209,7 @@ class OSCController:
             return
         mujoco.mj_jacSite(self.model, data, self._jac[:3], self._jac[3:], self.site_id)
         J = self._jac[:, self.dof_ids]  # [6, 7]
-        q = data.qpos[self.dof_ids]
+        q = data.qpos[self.qpos_ids]
         tau0 = self.cfg.kp_null * (self.q_home - q)
         # N^T tau0 with N = I - J^+ J and J^+ = J^T (J J^T)^-1: one 6x6 solve instead of an SVD
         data.ctrl[self.null_acts] = tau0 - J.T @ np.linalg.solve(J @ J.T + self._damping, J @ tau0)
