@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import hydra
@@ -12,6 +11,7 @@ from omegaconf import DictConfig, OmegaConf
 from mgtorch.cli import register_schema, run_cli, to_typed
 from mgtorch.datagen.config import AdaptConfig, DatagenConfig, GenerateConfig, TaskConfig
 from mgtorch.datagen.runner import resolve_paths, run_generation
+from mgtorch.runs import json_text
 
 ConfigStore.instance().store(name="generate_schema", node=GenerateConfig)
 register_schema(TaskConfig, AdaptConfig, DatagenConfig)
@@ -23,8 +23,8 @@ def main(cfg: DictConfig) -> None:
         gcfg = to_typed(cfg, GenerateConfig)
         _, out = resolve_paths(gcfg)
         stats = run_generation(gcfg, config_yaml=OmegaConf.to_yaml(cfg))
-        print(json.dumps({k: stats[k] for k in ("success_rate", "num_success", "num_attempts",
-                                                 "num_problematic", "subtask_failures", "demos_per_min")}))
+        print(json_text({k: stats[k] for k in ("success_rate", "num_success", "num_attempts", "num_problematic",
+                                                "problematic_reasons", "subtask_failures", "demos_per_min")}))
         print(f"[mgtorch] demos: {stats['demo_file']}\n[mgtorch] stats: {Path(out) / 'stats.json'}\n"
               f"[mgtorch] config: {Path(out) / 'config.yaml'}")
 

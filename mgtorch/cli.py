@@ -47,9 +47,16 @@ def to_typed(cfg: DictConfig, cls: type[T]) -> T:
 
 
 def run_cli(fn: Callable[[], Any]) -> Any:
-    """Run `fn`; a user error prints one clear line and exits with status 2 instead of a traceback."""
+    """Run `fn`; a user error prints one clear line and exits with status 2 instead of a traceback.
+
+    Ctrl-C prints what the run kept and how to continue (a `mgtorch.runs.RunInterrupted`'s message) once and
+    exits with status 130, the shell's code for SIGINT, with no traceback.
+    """
     try:
         return fn()
     except (MGTorchError, OmegaConfBaseException) as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+    except KeyboardInterrupt as e:
+        print(f"\n[mgtorch] {str(e) or 'interrupted'}", file=sys.stderr)
+        sys.exit(130)

@@ -4,6 +4,8 @@ Determinism: attempt a always uses the scene seed and random stream derived from
 consumed in attempt order, so `workers=N` writes exactly what one process writes for the same seed.
 Resume: every consumed attempt updates `progress.json` (atomic rename) after the demo files are flushed;
 `resume=true` continues from there, so a killed run neither loses nor duplicates a demo.
+One run per folder: the run claims `out` (mgtorch/runs.py) before it opens anything there for writing, so a second
+run started into the same folder is refused and the first one's files are left alone.
 Physical validity (`physical_validity=true`): every attempt is measured at every physics step while it runs (a
 `ValidityProbe` on the worker's environment, mgtorch/datagen/validity.py) and the numbers of the kept ones are
 counted; progress.json holds the sums and maxima of the demos counted so far, and a resumed run measures from the
@@ -14,12 +16,15 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import os
+import re
+import signal
+import sys
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
 from multiprocessing import forkserver
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -36,15 +41,45 @@ from mgtorch.demos.record import record_source_demos
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.registry import get_task
 from mgtorch.errors import ConfigError, DatasetError
+from mgtorch.mujoco_log import LOG_NAME, mujoco_warnings_to, route_mujoco_warnings
+from mgtorch.runs import RunInterrupted, claim_run_dir, generated_dir, write_json, write_text
+
+
+class AttemptOutcome(NamedTuple):
+    """What a worker sends back for one attempt (pickled across processes)."""
+
+    attempt: int
+    success: bool
+    problematic: bool  # the simulator failed (SimulationError); `error` says how
+    failed_subtask: str | None
+    src_demo_indices: list[int]
+    episode: Episode | None  # recorded when it is to be kept (a success, or any attempt with keep_failed)
+    num_steps: int
+    error: str
+    validity: PhysicalValidity | None  # measured while it ran (physical_validity=true, kept successes)
+
+
+def problem_reason(error: str) -> str:
+    """A problematic attempt's error without its step number and values ("simulation diverged at step 212 (...)"
+    -> "simulation diverged (...)"), so that attempts that failed the same way count under one reason."""
+    text = re.sub(r"\s*\bat (?:step|time|dof|DOF)\s+[-+\d.eE]+", "", error)
+    text = re.sub(r"(?<![\w.])[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?(?![\w.])", "#", text)
+    return " ".join(text.split()) or "unknown"
 
 
 @dataclass
 class Progress:
+    """Where a generation run stands: its counters, saved as progress.json after every consumed attempt.
+
+    (Not training's `mgtorch.training.state.Progress`: the two record different things and share only the rule
+    that their file is replaced atomically.)"""
+
     next_attempt: int = 0
     num_success: int = 0
     num_failures: int = 0
     num_problematic: int = 0
     subtask_failures: dict[str, int] = field(default_factory=dict)
+    problematic_reasons: dict[str, int] = field(default_factory=dict)  # problem_reason -> attempts
     lengths: list[int] = field(default_factory=list)
     control_steps: int = 0  # of every attempt consumed (kept or not)
     wall_time: float = 0.0
@@ -55,16 +90,35 @@ class Progress:
         if isinstance(self.physical_validity, dict):
             self.physical_validity = PhysicalValidity(**self.physical_validity)
 
+    def count(self, r: AttemptOutcome) -> None:
+        """Count one consumed attempt (in attempt order)."""
+        if r.success:
+            self.num_success += 1
+            self.lengths.append(r.num_steps)
+            if r.validity is not None:
+                self.physical_validity.merge(r.validity)
+        elif r.problematic:
+            self.num_problematic += 1
+            reason = problem_reason(r.error)
+            self.problematic_reasons[reason] = self.problematic_reasons.get(reason, 0) + 1
+        else:
+            self.num_failures += 1
+            key = r.failed_subtask or "unknown"
+            self.subtask_failures[key] = self.subtask_failures.get(key, 0) + 1
+        self.next_attempt = r.attempt + 1
+        self.control_steps += r.num_steps
+
     def record(self) -> dict:
         """The JSON record `Progress(**record)` reads back; shallow (asdict copies `lengths` at every attempt)."""
         return {**vars(self), "physical_validity": asdict(self.physical_validity)}
 
 
 def resolve_paths(cfg: GenerateConfig) -> tuple[Path, Path]:
+    """(source file, output folder) of a run: the configured ones, else the defaults (mgtorch/runs.py)."""
     hold = cfg.datagen.success_hold_steps
     source = Path(cfg.source or f"data/source/{cfg.task.name}_D0{f'_hold{hold}' if hold else ''}.hdf5")
-    suffix = "" if cfg.task.perturb == "none" else f"_{cfg.task.perturb}"
-    out = Path(cfg.out or f"data/generated/{cfg.task.name}_{cfg.task.variant}_{cfg.adapt.name}{suffix}")
+    out = Path(cfg.out) if cfg.out else generated_dir(cfg.task.name, cfg.task.variant, cfg.adapt.name,
+                                                      cfg.task.perturb)
     return source, out
 
 
@@ -76,15 +130,17 @@ def attempt_seed(seed: int, attempt: int) -> int:
 _W: dict = {}
 
 
-def _init_worker(cfg: GenerateConfig, source: str) -> None:
+def _init_worker(cfg: GenerateConfig, source: str, mujoco_log: str | None = None, pool: bool = False) -> None:
     torch.set_num_threads(1)  # attempts are parallel across processes; tiny tensor ops lose to thread hand-offs
+    if pool:  # Ctrl-C reaches the whole process group: the main process stops the pool, workers just end
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        route_mujoco_warnings(Path(mujoco_log) if mujoco_log else None)
     env = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant, perturb=cfg.task.perturb)
     _W.update(cfg=cfg, env=env, sources=load_source_demos(source, env.task), adapter=adapter_from_config(cfg.adapt),
               probe=ValidityProbe(env) if cfg.physical_validity else None)
 
 
-def _run_attempt(a: int) -> tuple[int, bool, bool, str | None, list[int], Episode | None, int, str,
-                                  PhysicalValidity | None]:
+def _run_attempt(a: int) -> AttemptOutcome:
     cfg, env, probe = _W["cfg"], _W["env"], _W["probe"]
     env.reset(seed=attempt_seed(cfg.seed, a))
     rng = np.random.default_rng([cfg.seed, a, 7])
@@ -103,16 +159,11 @@ def _run_attempt(a: int) -> tuple[int, bool, bool, str | None, list[int], Episod
                                  "attempt": a, "failed_subtask": r.failed_subtask or "",
                                  "perturb_dir": env.perturb_dir.copy()})
     validity = probe.result() if probe is not None and r.success and ep is not None else None
-    return a, r.success, r.problematic, r.failed_subtask, r.src_demo_indices, ep, r.num_steps, r.error, validity
+    return AttemptOutcome(a, r.success, r.problematic, r.failed_subtask, r.src_demo_indices, ep, r.num_steps,
+                          r.error, validity)
 
 
 # --- main side --------------------------------------------------------------------------------------------------
-def _write_json(path: Path, obj: object, indent: int | None = 2) -> None:
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=indent))
-    os.replace(tmp, path)
-
-
 def start_forkserver() -> mp.context.BaseContext:
     """The forkserver context, its server started now (it returns at once; the server imports torch, mujoco and
     this module in the background, about a second, so that every worker forks with them already loaded).
@@ -127,9 +178,12 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
     """Generate demos as configured; returns the stats dict also written to `<out>/stats.json`.
 
     config_yaml: the resolved config to store as `<out>/config.yaml` once the run is known to be valid.
+    Raises ConfigError when `out` is held by another run (or is not a folder that can be written); Ctrl-C raises
+    RunInterrupted saying what was kept and how to resume.
     """
     if cfg.workers > 1:
         start_forkserver()  # its torch import overlaps the checks and file set-up below
+    route_mujoco_warnings(None)  # not MUJOCO_LOG.TXT in the working directory (while recording sources, say)
     task = get_task(cfg.task.name, cfg.task.variant)
     adapter_from_config(cfg.adapt)  # fail early on an unknown method or strategy, before anything is written
     get_selection(cfg.datagen.selection)
@@ -148,11 +202,16 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
                                  progress=cfg.progress, success_hold_steps=cfg.datagen.success_hold_steps)
         print(f"[mgtorch] recorded {st.num_demos} source demos in {st.num_attempts} attempts -> {source}")
     load_source_demos(source, task)  # fail early on a malformed source file, before any output exists
+    with claim_run_dir(out, "generation"), mujoco_warnings_to(out / LOG_NAME):
+        return _generate(cfg, source, out, config_yaml)
+
+
+def _generate(cfg: GenerateConfig, source: Path, out: Path, config_yaml: str | None) -> dict:
+    """run_generation's work once `out` is this process's."""
     demo_path, failed_path, progress_path = out / "demo.hdf5", out / "demo_failed.hdf5", out / "progress.json"
     if (demo_path.exists() or progress_path.exists()) and not cfg.resume:
         raise ConfigError(f"{out} already holds a generation run; pass resume=true to continue it or choose "
                           f"another out=")
-    out.mkdir(parents=True, exist_ok=True)
     prog = Progress(**json.loads(progress_path.read_text())) if cfg.resume and progress_path.exists() \
         else Progress()
     env_args = ManipulationEnv(task=cfg.task.name, variant=cfg.task.variant, perturb=cfg.task.perturb).env_args()
@@ -162,9 +221,7 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
     writer = DatasetWriter(demo_path, env_args, extra, resume=cfg.resume)
     failed_writer = DatasetWriter(failed_path, env_args, extra, resume=cfg.resume) if cfg.keep_failed else None
     if config_yaml is not None:
-        tmp = out / f"config.yaml.tmp-{os.getpid()}"
-        tmp.write_text(config_yaml)
-        os.replace(tmp, out / "config.yaml")
+        write_text(out / "config.yaml", config_yaml)
     _reconcile(prog, writer)
     if cfg.physical_validity:
         _measure_uncounted(prog, writer, cfg)
@@ -173,7 +230,7 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
     max_attempts = cfg.max_attempts or (20 * cfg.num_demos if cfg.guarantee else cfg.num_demos)
     target = cfg.num_demos if cfg.guarantee else min(cfg.num_demos, max_attempts)
 
-    def done() -> bool:
+    def finished() -> bool:
         return (prog.num_success >= target if cfg.guarantee else prog.next_attempt >= target) \
             or prog.next_attempt >= max_attempts
 
@@ -185,46 +242,38 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
     try:
         if cfg.workers > 1:
             t_pool = time.perf_counter()
-            pool = start_forkserver().Pool(cfg.workers, _init_worker, (cfg, str(source)))
+            pool = start_forkserver().Pool(cfg.workers, _init_worker, (cfg, str(source), str(out / LOG_NAME), True))
             pool_start_s = time.perf_counter() - t_pool  # waits for the rest of the forkserver's torch import
         else:
             _init_worker(cfg, str(source))
-        results = _attempts(pool, prog.next_attempt, max_attempts, cfg.workers) if not done() else iter(())
-        for a, success, problematic, failed_subtask, _src, ep, steps, _err, validity in results:
-            if success:
-                writer.append(ep)
-                prog.num_success += 1
-                prog.lengths.append(steps)
-                if validity is not None:
-                    prog.physical_validity.merge(validity)
-            elif problematic:
-                prog.num_problematic += 1
-            else:
-                prog.num_failures += 1
-                key = failed_subtask or "unknown"
-                prog.subtask_failures[key] = prog.subtask_failures.get(key, 0) + 1
-                if failed_writer is not None and ep is not None and a > failed_seen:
-                    failed_writer.append(ep)
-            prog.next_attempt = a + 1
-            prog.control_steps += steps
+        results = _attempts(pool, prog.next_attempt, max_attempts, cfg.workers) if not finished() else iter(())
+        for r in results:
+            if r.success:
+                writer.append(r.episode)
+            elif not r.problematic and failed_writer is not None and r.episode is not None and r.attempt > failed_seen:
+                failed_writer.append(r.episode)
+            prog.count(r)
             prog.wall_time = time.perf_counter() - t0
             if failed_writer is not None:
                 failed_writer.flush()
-            _write_json(progress_path, prog.record(), indent=None)  # once per attempt: compact
+            write_json(progress_path, prog.record(), indent=None)  # once per attempt: compact
             bar.n = prog.num_success if cfg.guarantee else prog.next_attempt
             rate = prog.num_success / max(prog.wall_time, 1e-9) * 60
             bar.set_postfix(success=prog.num_success, attempts=prog.next_attempt,
                             rate=f"{prog.num_success / max(prog.next_attempt, 1):.0%}", per_min=f"{rate:.0f}")
-            if done():  # checked before the next result is waited for
+            if finished():  # checked before the next result is waited for
                 break
         if pool:
             pool.terminate()  # every result needed is consumed; attempts still in flight are dropped
-    except BaseException:
+    except BaseException as error:
         if pool:
             pool.terminate()
         bar.close()
-        print(f"\n[mgtorch] interrupted after {prog.next_attempt} attempts; {prog.num_success} demos kept in "
-              f"{writer.partial_path}. Continue with the same command plus resume=true")
+        kept = (f"interrupted after {prog.next_attempt} attempts; {prog.num_success} demos kept in "
+                f"{writer.partial_path}. Continue with the same command plus resume=true")
+        if isinstance(error, KeyboardInterrupt):
+            raise RunInterrupted(kept) from None  # the command line prints it, without a traceback
+        print(f"\n[mgtorch] {kept}", file=sys.stderr)
         raise
     finally:
         if pool:
@@ -234,7 +283,7 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
     if failed_writer is not None:
         failed_writer.close()
     stats = {**_stats(prog, cfg, source, out), "pool_start_s": pool_start_s}
-    _write_json(out / "stats.json", stats)
+    write_json(out / "stats.json", stats)
     return stats
 
 
@@ -309,6 +358,7 @@ def _stats(prog: Progress, cfg: GenerateConfig, source: Path, out: Path) -> dict
         "ep_length_max": int(lengths.max()) if len(lengths) else 0,
         "num_control_steps": prog.control_steps,  # all attempts' (a resumed run: since progress.json had it)
         "subtask_failures": prog.subtask_failures,
+        "problematic_reasons": prog.problematic_reasons,  # the simulator's errors, step numbers and values removed
         "wall_time_s": prog.wall_time,
         "demos_per_min": prog.num_success / max(prog.wall_time, 1e-9) * 60,
         "workers": cfg.workers, "seed": cfg.seed,

@@ -1,7 +1,8 @@
 """Metric records of a training run: one JSON line each in ``metrics.jsonl``, mirrored to wandb when enabled.
 
-A record is ``{"step", "loss", "lr", ["success_rate"], "time_s"}``. On resume the file is appended to; records of
-steps it already holds (a run killed after its last checkpoint logged a few more) are not written again.
+A record is ``{"step", "loss", "lr", ["valid_loss", "success_rate"], "time_s"}``; a non-finite value is written as
+``null`` (each line stays standard JSON). On resume the file is appended to; records of steps it already holds (a
+run killed after its last checkpoint logged a few more) are not written again.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from mgtorch.errors import ConfigError
+from mgtorch.runs import json_text
 
 WANDB_MODES = ("disabled", "offline", "online")
 
@@ -70,7 +72,7 @@ class MetricLog:
     def log(self, record: dict[str, Any]) -> None:
         if record["step"] <= self.skip_through:
             return
-        self.file.write(json.dumps(record) + "\n")
+        self.file.write(json_text(record) + "\n")
         self.file.flush()
         if self.wandb_run is not None:
             self.wandb_run.log({k: v for k, v in record.items() if k != "step"}, step=record["step"])

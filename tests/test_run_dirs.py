@@ -1,0 +1,287 @@
+"""Run folders (mgtorch/runs.py) and the command line's failure paths, with real processes and real files.
+
+One process per folder (a second run is refused and touches nothing), JSON outputs that stay standard JSON,
+one sentence for an unusable `out=`, Ctrl-C with the resume hint and no traceback, MuJoCo's warnings kept out
+of the working directory, and problematic attempts counted by reason.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from mgtorch.datagen.runner import AttemptOutcome, Progress, problem_reason
+from mgtorch.envs.base import ManipulationEnv
+from mgtorch.errors import ConfigError, SimulationError
+from mgtorch.mujoco_log import MujocoWarning, route_mujoco_warnings
+from mgtorch.runs import LOCK_NAME, claim_run_dir, write_json
+from mgtorch.training.metrics import MetricLog
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _no_constants(token: str) -> None:
+    raise AssertionError(f"{token} is not standard JSON")
+
+
+def strict_json(text: str) -> object:
+    """``json.loads`` that refuses Python's NaN / Infinity extensions."""
+    return json.loads(text, parse_constant=_no_constants)
+
+
+def wait_for(predicate, proc: subprocess.Popen, what: str, timeout: float = 240) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if proc.poll() is not None:
+            raise AssertionError(f"the process ended ({proc.returncode}) before {what}:\n{proc.communicate()}")
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
+# --- JSON -------------------------------------------------------------------------------------------------------
+def test_json_outputs_write_null_for_non_finite_values(tmp_path: Path) -> None:
+    path = tmp_path / "summary.json"
+    write_json(path, {"loss": math.nan, "rates": [1.0, math.inf], "np": np.float32("nan"), "ok": 0.5,
+                      "torch": torch.tensor(-math.inf), "nested": {"pair": (math.nan, 2)}})
+    assert strict_json(path.read_text()) == {"loss": None, "rates": [1.0, None], "np": None, "ok": 0.5,
+                                             "torch": None, "nested": {"pair": [None, 2]}}
+    assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]  # the temporary file was renamed into place
+
+    log = MetricLog(tmp_path / "metrics.jsonl", resume=False)
+    log.log({"step": 1, "loss": 0.25, "lr": 1e-3})
+    log.log({"step": 2, "loss": math.nan, "valid_loss": math.inf, "lr": 1e-3})
+    log.close()
+    lines = [strict_json(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert lines == [{"step": 1, "loss": 0.25, "lr": 1e-3}, {"step": 2, "loss": None, "valid_loss": None, "lr": 1e-3}]
+
+
+# --- claiming a folder ------------------------------------------------------------------------------------------
+HOLD = textwrap.dedent("""
+    import sys
+    from pathlib import Path
+    from mgtorch.runs import claim_run_dir
+    with claim_run_dir(Path(sys.argv[1]), "generation"):
+        print("held", flush=True)
+        sys.stdin.read()  # until the test closes the pipe (or kills this process)
+""")
+
+
+def hold(out: Path) -> subprocess.Popen:
+    """A process holding ``out`` until its stdin is closed."""
+    proc = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], cwd=REPO, stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_claimed_folder_is_refused_until_its_holder_exits(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    holder = hold(out)
+    try:
+        with pytest.raises(ConfigError, match=rf"^{out} is in use by another process \(pid {holder.pid}\) running a "
+                                              r"generation there; wait for it to finish or choose another out=$"):
+            with claim_run_dir(out, "generation"):
+                pass
+    finally:
+        holder.stdin.close()
+        holder.wait(timeout=30)
+    with claim_run_dir(out, "training"):  # released at exit
+        assert (out / LOCK_NAME).read_text().strip() == str(os.getpid())
+
+    killed = hold(out)
+    killed.kill()  # the kernel drops the lock of a process that dies, so no stale lock blocks the next run
+    killed.wait(timeout=30)
+    with claim_run_dir(out, "training"):
+        pass
+
+
+def test_an_unusable_out_is_one_sentence(tmp_path: Path) -> None:
+    (tmp_path / "file").write_text("not a folder")
+    with pytest.raises(ConfigError, match=r"out=.*file is a file, not a folder; choose another out="):
+        with claim_run_dir(tmp_path / "file", "training"):
+            pass
+    with pytest.raises(ConfigError, match=rf"^cannot create out={tmp_path}/file/run: {tmp_path}/file is a file, "
+                                          r"not a folder"):
+        with claim_run_dir(tmp_path / "file" / "run", "training"):
+            pass
+
+
+# --- generate.py as a user runs it -----------------------------------------------------------------
+def generate_cmd(source: Path, out: Path, *overrides: str, hydra: Path | None = None) -> list[str]:
+    # hydra.run.dir keeps Hydra's own log folder out of the repository's data/
+    return [sys.executable, "generate.py", f"source={source}", f"out={out}", "progress=false",
+            f"hydra.run.dir={hydra or out.parent / (out.name + '.hydra')}", *overrides]
+
+
+def without_dac_override() -> list[str]:
+    """A command prefix under which root obeys file permissions (root ignores a folder's mode otherwise)."""
+    if os.geteuid() != 0:
+        return []
+    if shutil.which("setpriv") is None:
+        pytest.skip("running as root without setpriv: a read-only folder cannot be made read-only to the test")
+    return ["setpriv", "--inh-caps=-all", "--bounding-set=-dac_override,-dac_read_search"]
+
+
+@pytest.fixture(scope="module")
+def unusable_out_runs(stack_source: Path, tmp_path_factory: pytest.TempPathFactory
+                      ) -> dict[str, tuple[int, str]]:
+    """generate.py with out= an existing file and out= inside a read-only folder, started at once."""
+    root = tmp_path_factory.mktemp("unusable")
+    (root / "file").write_text("a regular file")
+    readonly = root / "readonly"
+    readonly.mkdir()
+    prefix = without_dac_override()
+    cases = {"generate_file": generate_cmd(stack_source, root / "file", "num_demos=1", hydra=root / "h1"),
+             "generate_readonly": prefix + generate_cmd(stack_source, readonly / "run", "num_demos=1",
+                                                        hydra=root / "h2")}
+    readonly.chmod(0o555)
+    procs = {name: subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for name, cmd in cases.items()}
+    try:
+        return {name: (proc.wait(timeout=300), proc.communicate()[1]) for name, proc in procs.items()}
+    finally:
+        readonly.chmod(0o755)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case,text", [
+    ("generate_file", r"out=\S+/file is a file, not a folder; choose another out= for the generation run"),
+    ("generate_readonly", r"cannot write to out=\S+/readonly/run \(Permission denied\); choose a folder you can"),
+])
+def test_unusable_out_exits_with_one_sentence(case: str, text: str, unusable_out_runs: dict) -> None:
+    rc, err = unusable_out_runs[case]
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("error: "), err
+    assert re.search(text, lines[0]), lines[0]
+
+
+@pytest.mark.slow
+def test_a_second_generation_into_a_running_ones_folder_is_refused(stack_source: Path, tmp_path: Path) -> None:
+    """The first run is left alone by the second; Ctrl-C then stops it with the resume hint and no traceback, and
+    the hint is right: resuming completes the file."""
+    out = tmp_path / "gen"
+    first = subprocess.Popen(generate_cmd(stack_source, out, "num_demos=200"), cwd=REPO, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: (out / "progress.json").exists(), first, "the first run saved progress")
+        second = subprocess.run(generate_cmd(stack_source, out, "num_demos=200"), cwd=REPO, capture_output=True,
+                                text=True, timeout=300)
+        assert first.poll() is None, "the first run ended before the second was refused; the test proves nothing"
+        assert second.returncode == 2, second.stderr
+        assert second.stderr.strip() == (f"error: {out} is in use by another process (pid {first.pid}) running a "
+                                         f"generation there; wait for it to finish or choose another out=")
+        done = json.loads((out / "progress.json").read_text())["num_success"]
+        wait_for(lambda: json.loads((out / "progress.json").read_text())["num_success"] > done, first,
+                 "the first run stored another demo after the refusal")
+        first.send_signal(signal.SIGINT)
+        stdout, stderr = first.communicate(timeout=120)
+    finally:
+        first.kill()
+        first.wait()
+    assert first.returncode == 130, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+    assert stderr.count("resume=true") == 1 and "[mgtorch] interrupted after" in stderr, stderr
+    progress = json.loads((out / "progress.json").read_text())
+    with h5py.File(out / "demo.hdf5.partial", "r") as f:  # every demo the first run counted is intact
+        assert len(f["data"]) >= progress["num_success"] > done
+        assert all(f[f"data/{n}/actions"].shape[0] == f[f"data/{n}"].attrs["num_samples"] for n in f["data"])
+    resumed = subprocess.run(generate_cmd(stack_source, out, f"num_demos={progress['num_success'] + 1}",
+                                          "resume=true"), cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    with h5py.File(out / "demo.hdf5", "r") as f:
+        assert len(f["data"]) == progress["num_success"] + 1
+
+
+# --- MuJoCo's log -----------------------------------------------------------------------------------------------
+UNSTABLE = textwrap.dedent("""
+    import json, sys, warnings
+    from pathlib import Path
+    import numpy as np
+    from mgtorch.envs.base import ManipulationEnv
+    from mgtorch.errors import SimulationError
+    from mgtorch.mujoco_log import MujocoWarning, mujoco_warnings_to, route_mujoco_warnings
+
+    def unstable_step():  # a huge joint velocity: MuJoCo warns of bad accelerations and the env raises
+        env = ManipulationEnv(task="stack", variant="D0")
+        env.reset(seed=0)
+        env.data.qvel[:] = 1e5
+        try:
+            env.act(np.zeros(7))
+        except SimulationError as error:
+            return str(error)
+
+    mode, result = sys.argv[1], {}
+    if mode == "python":
+        route_mujoco_warnings(None)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result["error"] = unstable_step()
+        result["warnings"] = [str(w.message) for w in caught if w.category is MujocoWarning]
+    elif mode == "run_log":
+        with mujoco_warnings_to(Path("run") / "mujoco_warnings.log"):
+            result["error"] = unstable_step()
+    else:  # MuJoCo's default handler, for comparison
+        result["error"] = unstable_step()
+    print(json.dumps(result))
+""")
+
+
+@pytest.mark.parametrize("mode", ["default", "python", "run_log"])
+def test_mujoco_warnings_stay_out_of_the_working_directory(mode: str, tmp_path: Path) -> None:
+    (tmp_path / "run").mkdir()
+    proc = subprocess.run([sys.executable, "-c", UNSTABLE, mode], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=120, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("{")))
+    assert result["error"] == "MuJoCo reported bad accelerations at step 0"  # the env still detects it
+    log = tmp_path / "MUJOCO_LOG.TXT"
+    if mode == "default":  # the provocation does make MuJoCo write its log where it runs
+        assert "Nan, Inf or huge value in QACC" in log.read_text()
+        return
+    assert not log.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    if mode == "python":
+        assert result["warnings"] and all(w.startswith("MuJoCo: Nan, Inf or huge value in QACC") and "Time" not in w
+                                          for w in result["warnings"])
+    else:
+        assert "Nan, Inf or huge value in QACC" in (tmp_path / "run" / "mujoco_warnings.log").read_text()
+
+
+# --- problematic attempts ---------------------------------------------------------------------------------------
+def test_problematic_attempts_are_counted_by_reason_and_survive_resume(tmp_path: Path) -> None:
+    env = ManipulationEnv(task="stack", variant="D0")
+    errors = []
+    route_mujoco_warnings(None)  # as the entry points do: MuJoCo's text as Python warnings, not MUJOCO_LOG.TXT here
+    for steps in (0, 3):  # the same failure at two different steps
+        env.reset(seed=1)
+        for _ in range(steps):
+            env.act(np.zeros(7))
+        env.data.qvel[:] = 1e5
+        with pytest.raises(SimulationError) as caught, pytest.warns(MujocoWarning, match="huge value in QACC"):
+            env.act(np.zeros(7))
+        errors.append(str(caught.value))
+    assert errors[0] != errors[1]
+    prog = Progress()
+    for a, error in enumerate(errors + ["simulation diverged at step 17 (non-finite or huge velocity)"]):
+        prog.count(AttemptOutcome(a, False, True, None, [0], None, 5, error, None))
+    prog.count(AttemptOutcome(3, False, False, "grasp", [0], None, 9, "", None))
+    assert prog.problematic_reasons == {"MuJoCo reported bad accelerations": 2,
+                                        "simulation diverged (non-finite or huge velocity)": 1}
+    assert (prog.num_problematic, prog.num_failures, prog.subtask_failures) == (3, 1, {"grasp": 1})
+    write_json(tmp_path / "progress.json", prog.record(), indent=None)  # as the runner saves it; resume reads it
+    assert Progress(**json.loads((tmp_path / "progress.json").read_text())) == prog
+    assert problem_reason("Nan in QACC at DOF 12, value 3.5e+07 after 0.25 s") == "Nan in QACC, value # after # s"
