@@ -9,16 +9,14 @@ See conf/train.yaml; the schema is mgtorch/training/trainer.py (TrainConfig).
 
 from __future__ import annotations
 
-import json
-
 import hydra
-import torch
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from mgtorch.cli import register_schema, run_cli, to_typed
 from mgtorch.datagen.config import TaskConfig
+from mgtorch.runs import json_text
 from mgtorch.training.trainer import DataConfig, PolicySelect, TrainConfig, evaluate_checkpoint, train
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)
@@ -33,10 +31,9 @@ def _override_keys() -> set[str]:
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     def job() -> None:
-        torch.set_num_threads(1)
-        tcfg = to_typed(cfg, TrainConfig)
+        tcfg = to_typed(cfg, TrainConfig)  # its threads= (default 1) is applied by train / evaluate_checkpoint
         summary = evaluate_checkpoint(tcfg, _override_keys()) if tcfg.mode == "eval" else train(tcfg)
-        print(json.dumps(summary))
+        print(json_text(summary))
 
     run_cli(job)
 

@@ -4,6 +4,7 @@
 #                 [steps=N] [batch_size=N] [eval_every=N]
 #                 [eval_episodes=N] [eval_horizon=N] [seed=N] [out=DIR] [resume=true] [ckpt_every=N]
 #                 [log_every=N] [wandb=disabled|offline|online] [precision=auto|fp32|bf16] [videos=N] [progress=false]
+#                 [device=auto|cpu|cuda] [threads=N (0: torch's default, one per core)]
 # python train.py -m seed=0,1,2 ...   then   python -m mgtorch.training.report data/runs
 # python train.py mode=eval ckpt=FILE [task.variant=...] [eval_episodes=N] [eval_horizon=N] [videos=N]
 #                 [++policy.overrides.num_inference_steps=N ...]   (the checkpoint's own task and horizon;

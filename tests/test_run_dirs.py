@@ -121,10 +121,16 @@ def test_an_unusable_out_is_one_sentence(tmp_path: Path) -> None:
             pass
 
 
-# --- generate.py as a user runs it -----------------------------------------------------------------
+# --- generate.py and train.py as a user runs them -----------------------------------------------------------------
 def generate_cmd(source: Path, out: Path, *overrides: str, hydra: Path | None = None) -> list[str]:
     # hydra.run.dir keeps Hydra's own log folder out of the repository's data/
     return [sys.executable, "generate.py", f"source={source}", f"out={out}", "progress=false",
+            f"hydra.run.dir={hydra or out.parent / (out.name + '.hydra')}", *overrides]
+
+
+def train_cmd(data: Path, out: Path, *overrides: str, hydra: Path | None = None) -> list[str]:
+    return [sys.executable, "train.py", f"data.path={data}", f"out={out}", "progress=false", "wandb=disabled",
+            "eval_episodes=0", "policy=bc", "++policy.overrides.hidden_dims=[32]",
             f"hydra.run.dir={hydra or out.parent / (out.name + '.hydra')}", *overrides]
 
 
@@ -138,9 +144,9 @@ def without_dac_override() -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def unusable_out_runs(stack_source: Path, tmp_path_factory: pytest.TempPathFactory
+def unusable_out_runs(stack_source: Path, demo_file: Path, tmp_path_factory: pytest.TempPathFactory
                       ) -> dict[str, tuple[int, str]]:
-    """generate.py with out= an existing file and out= inside a read-only folder, started at once."""
+    """generate.py and train.py with out= an existing file and out= inside a read-only folder, started at once."""
     root = tmp_path_factory.mktemp("unusable")
     (root / "file").write_text("a regular file")
     readonly = root / "readonly"
@@ -148,7 +154,9 @@ def unusable_out_runs(stack_source: Path, tmp_path_factory: pytest.TempPathFacto
     prefix = without_dac_override()
     cases = {"generate_file": generate_cmd(stack_source, root / "file", "num_demos=1", hydra=root / "h1"),
              "generate_readonly": prefix + generate_cmd(stack_source, readonly / "run", "num_demos=1",
-                                                        hydra=root / "h2")}
+                                                        hydra=root / "h2"),
+             "train_file": train_cmd(demo_file, root / "file", "steps=1", hydra=root / "h3"),
+             "train_readonly": prefix + train_cmd(demo_file, readonly / "run", "steps=1", hydra=root / "h4")}
     readonly.chmod(0o555)
     procs = {name: subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for name, cmd in cases.items()}
@@ -161,7 +169,9 @@ def unusable_out_runs(stack_source: Path, tmp_path_factory: pytest.TempPathFacto
 @pytest.mark.slow
 @pytest.mark.parametrize("case,text", [
     ("generate_file", r"out=\S+/file is a file, not a folder; choose another out= for the generation run"),
+    ("train_file", r"out=\S+/file is a file, not a folder; choose another out= for the training run"),
     ("generate_readonly", r"cannot write to out=\S+/readonly/run \(Permission denied\); choose a folder you can"),
+    ("train_readonly", r"cannot write to out=\S+/readonly/run \(Permission denied\); choose a folder you can"),
 ])
 def test_unusable_out_exits_with_one_sentence(case: str, text: str, unusable_out_runs: dict) -> None:
     rc, err = unusable_out_runs[case]
@@ -205,6 +215,33 @@ def test_a_second_generation_into_a_running_ones_folder_is_refused(stack_source:
     assert resumed.returncode == 0, resumed.stderr
     with h5py.File(out / "demo.hdf5", "r") as f:
         assert len(f["data"]) == progress["num_success"] + 1
+
+
+@pytest.mark.slow
+def test_a_second_training_into_a_running_ones_folder_is_refused(demo_file: Path, tmp_path: Path) -> None:
+    from mgtorch.training.trainer import PolicySelect, TrainConfig, train
+
+    out = tmp_path / "train"
+    first = subprocess.Popen(train_cmd(demo_file, out, "steps=1000000", "ckpt_every=20", "log_every=10"),
+                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: (out / "last.pt").exists(), first, "the first run wrote a checkpoint")
+        second = TrainConfig(policy=PolicySelect("bc", {"hidden_dims": [32]}), out=str(out), steps=5, wandb="disabled",
+                             eval_episodes=0, progress=False, resume=True)
+        second.data.path = str(demo_file)
+        with pytest.raises(ConfigError, match=rf"in use by another process \(pid {first.pid}\) running a training"):
+            train(second)
+        assert first.poll() is None, "the first run ended before the second was refused; the test proves nothing"
+        first.send_signal(signal.SIGINT)
+        _, stderr = first.communicate(timeout=120)
+    finally:
+        first.kill()
+        first.wait()
+    assert first.returncode == 130, stderr
+    assert "Traceback" not in stderr and stderr.count("resume=true") == 1, stderr
+    assert f"{out / 'last.pt'} holds step " in stderr, stderr
+    steps = [strict_json(line)["step"] for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert steps == list(range(10, 10 * len(steps) + 1, 10))  # one writer: every record once, in order
 
 
 # --- MuJoCo's log -----------------------------------------------------------------------------------------------

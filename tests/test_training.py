@@ -19,7 +19,7 @@ import torch
 
 from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.training.dataset import SequenceDataset
-from mgtorch.training.precision import autocast
+from mgtorch.training.precision import autocast, resolve_precision
 from mgtorch.training.state import batches_per_epoch, epoch_batches
 from mgtorch.training.trainer import DataConfig, PolicySelect, TrainConfig, train
 from models.checkpoint import load_policy
@@ -330,7 +330,7 @@ def test_auto_precision_follows_the_cpus_bfloat16_flags() -> None:
         pytest.skip("no /proc/cpuinfo to read the CPU flags from")
     flags = set(re.search(r"^flags\s*:(.*)$", cpuinfo.read_text(), re.M).group(1).split())
     expected = "bf16" if flags & {"amx_bf16", "avx512_bf16"} else "fp32"
-    assert TrainConfig().precision == expected
+    assert resolve_precision(TrainConfig().precision) == expected
     assert (TrainConfig(precision="fp32").precision, TrainConfig(precision="bf16").precision) == ("fp32", "bf16")
 
 

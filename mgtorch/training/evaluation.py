@@ -19,17 +19,22 @@ from mgtorch.training.precision import autocast
 from models.base import PolicyBase
 
 EVAL_BATCH = 50  # rollouts stepped in lockstep, the policy called once per control step for all of them
+# The evaluation scenes: episode i of every evaluation (during training and mode=eval) resets with scene seed
+# EVAL_SCENE_SEED + i, whatever the training seed, so runs of different seeds are scored on the same scenes and
+# differ only in their policy (and its sampling noise, seeded with the training seed). Source demos are recorded
+# from seeds 0, 1, ..., far below, so no evaluation scene is a source demo's scene.
+EVAL_SCENE_SEED = 10_000
 
 
 def evaluate(policy: PolicyBase, task: str, variant: str, episodes: int, horizon: int = 0, seed: int = 0,
              obs_keys: tuple[str, ...] = DEFAULT_OBS_KEYS, perturb: str = "none", videos: int = 0,
              video_dir: Path | None = None, video_tag: str = "", batch: int = EVAL_BATCH,
-             progress: bool = False) -> float:
+             progress: bool = False, sample_seed: int | None = None) -> float:
     """Success rate of ``policy`` over ``episodes`` rollouts; see :func:`rollout_successes`."""
     if episodes < 1:
         return 0.0
     flags = rollout_successes(policy, task, variant, episodes, horizon, seed, obs_keys, perturb, videos, video_dir,
-                              video_tag, batch, progress)
+                              video_tag, batch, progress, sample_seed)
     return sum(flags) / episodes
 
 
@@ -37,15 +42,17 @@ def evaluate(policy: PolicyBase, task: str, variant: str, episodes: int, horizon
 def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int, horizon: int = 0, seed: int = 0,
                       obs_keys: tuple[str, ...] = DEFAULT_OBS_KEYS, perturb: str = "none", videos: int = 0,
                       video_dir: Path | None = None, video_tag: str = "", batch: int = EVAL_BATCH,
-                      progress: bool = False) -> list[bool]:
-    """Whether each of ``episodes`` closed-loop rollouts succeeded (episode i reset with seed ``seed + i``).
+                      progress: bool = False, sample_seed: int | None = None) -> list[bool]:
+    """Whether each of ``episodes`` closed-loop rollouts succeeded (episode i reset with scene seed ``seed + i``;
+    the trainer passes :data:`EVAL_SCENE_SEED`).
 
     Up to ``batch`` episodes run in lockstep, each in its own environment: one ``policy.act`` call on the stacked
     observations per control step, so a network's per-call cost is shared (the compact diffusion preset's chunk:
     67 ms for 50 rollouts against 7.8 ms for one, 6x less per rollout, on one core). An episode ends at success
     or at the horizon; the environments of ended episodes stop stepping, and their last observation keeps its
     place in the batch until the batch is done. Episode i is the same rollout whichever batch it runs in, up to
-    the policy's sampling noise (drawn from one generator seeded with ``seed``) and float rounding.
+    the policy's sampling noise (drawn from one generator seeded with ``sample_seed``, None: ``seed``) and float
+    rounding. Observations go to the policy's device; its actions come back to the CPU for the simulator.
 
     videos: the first N episodes are also rendered offscreen to ``video_dir/<tag>ep<i>_<success|fail>.mp4``;
     where no offscreen GL exists this says why once and rolls out without them. progress: a bar of ended
@@ -65,7 +72,8 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
     action_space = policy.cfg.action_space
     was_training = policy.training
     policy.eval()
-    generator = torch.Generator().manual_seed(seed)
+    device = _device(policy)
+    generator = torch.Generator(device=device).manual_seed(seed if sample_seed is None else sample_seed)
     flags: list[bool] = []
     bar = tqdm(total=episodes, desc=f"rollouts {task} {variant}", unit="ep", leave=False, disable=not progress)
     for first in range(0, episodes, batch):
@@ -81,7 +89,7 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
         success = [False] * len(ids)
         running = [True] * len(ids)
         for _ in range(horizon):
-            x = torch.from_numpy(np.stack([obs_vector(o, obs_keys) for o in obs]))
+            x = torch.from_numpy(np.stack([obs_vector(o, obs_keys) for o in obs])).to(device)
             actions = policy.act(x, generator=generator).cpu().numpy().astype(np.float64)
             for j in range(len(ids)):
                 if not running[j]:
@@ -128,13 +136,24 @@ def validation_loss(policy: PolicyBase, dataset: SequenceDataset, batches: list[
     was_training = policy.training
     policy.eval()
     total, count = 0.0, 0
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
+    device = _device(policy)
+    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+        torch.manual_seed(seed)  # seeds the CUDA generators too
         for indices in batches:
-            batch = default_collate([dataset[i] for i in indices])
-            with autocast(precision):
+            batch = to_device(default_collate([dataset[i] for i in indices]), device)
+            with autocast(precision, device.type):
                 loss = policy.compute_loss(batch)["loss"].float()
             total += float(loss) * len(indices)
             count += len(indices)
     policy.train(was_training)
     return total / count
+
+
+def _device(policy: PolicyBase) -> torch.device:
+    """The device the policy's weights live on (the trainer moves the whole module there)."""
+    return next(policy.parameters()).device
+
+
+def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
+    """``batch``'s tensors on ``device`` (the same tensors when they are there already)."""
+    return {k: v.to(device) for k, v in batch.items()}

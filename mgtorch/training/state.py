@@ -52,7 +52,8 @@ def epoch_batches(n: int, batch_size: int, seed: int, epoch: int) -> list[list[i
 
 
 def rng_state() -> dict[str, Any]:
-    """The global torch / numpy / Python RNG states as tensors and plain values (loadable with weights_only)."""
+    """The global torch (CPU, and CUDA once used) / numpy / Python RNG states as tensors and plain values
+    (loadable with weights_only)."""
     _, keys, pos, has_gauss, cached = np.random.get_state()
     version, internal, gauss_next = random.getstate()
     return {
@@ -60,6 +61,9 @@ def rng_state() -> dict[str, Any]:
         "numpy": {"keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos), "has_gauss": int(has_gauss),
                   "cached_gaussian": float(cached)},
         "python": [version, list(internal), gauss_next],
+        # a run on a GPU draws diffusion's training noise from the CUDA generators
+        **({"cuda": torch.cuda.get_rng_state_all()} if torch.cuda.is_available() and torch.cuda.is_initialized()
+           else {}),
     }
 
 
@@ -71,6 +75,8 @@ def set_rng_state(state: dict[str, Any]) -> None:
                          n["cached_gaussian"]))
     version, internal, gauss_next = state["python"]
     random.setstate((version, tuple(internal), gauss_next))
+    if "cuda" in state and torch.cuda.is_available() and len(state["cuda"]) == torch.cuda.device_count():
+        torch.cuda.set_rng_state_all(state["cuda"])
 
 
 def fingerprint(settings: dict[str, Any]) -> dict[str, Any]:

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import os
 import random
+import sys
 import time
 import warnings
 from collections.abc import Callable, Collection
@@ -20,13 +19,16 @@ from torch.utils.data import default_collate
 from tqdm import tqdm
 
 from mgtorch.adapt.base import adapter_names
+from mgtorch.data.robomimic_io import list_demos
 from mgtorch.datagen.config import TaskConfig
 from mgtorch.envs.registry import get_task
 from mgtorch.errors import ConfigError, DatasetError
-from mgtorch.training.dataset import SequenceDataset
-from mgtorch.training.evaluation import evaluate, validation_loss, validation_windows
+from mgtorch.mujoco_log import LOG_NAME, mujoco_warnings_to, route_mujoco_warnings
+from mgtorch.runs import RunInterrupted, claim_run_dir, generated_dir, training_dir, write_json
+from mgtorch.training.dataset import SequenceDataset, split_demos
+from mgtorch.training.evaluation import EVAL_SCENE_SEED, evaluate, to_device, validation_loss, validation_windows
 from mgtorch.training.metrics import WANDB_MODES, MetricLog, start_wandb
-from mgtorch.training.precision import PRECISIONS, autocast, resolve_precision
+from mgtorch.training.precision import DEVICES, PRECISIONS, apply_threads, autocast, resolve_device, resolve_precision
 from mgtorch.training.state import (
     Progress,
     batches_per_epoch,
@@ -74,9 +76,14 @@ class TrainConfig:
     wandb: str = "offline"  # disabled | offline | online
     videos: int = 0  # record the first N rollouts of each evaluation as MP4 (<out>/videos; needs offscreen GL)
     # auto | fp32 | bf16: bf16 runs the forward pass under torch.autocast (bfloat16 matmuls and convolutions, fp32
-    # weights, optimiser and loss reductions), 2-2.8x faster on CPUs with AMX; auto picks bf16 where the CPU has
-    # native bfloat16 (AMX / AVX512-BF16) and fp32 elsewhere. Summaries record the precision that ran.
+    # weights, optimiser and loss reductions), 2-2.8x faster on CPUs with AMX; auto picks bf16 where the device has
+    # native bfloat16 (CPU: AMX / AVX512-BF16; CUDA: torch.cuda.is_bf16_supported) and fp32 elsewhere. Resume
+    # compares what was asked (auto stays auto); summaries record the precision that ran.
     precision: str = "auto"
+    device: str = "auto"  # auto | cpu | cuda; auto: CUDA where torch sees a GPU. Summaries record the one used
+    # torch's CPU threads; 0: torch's default (one per core). 1 was the fastest for these small networks on a
+    # 2-core machine (rollouts and batch collation run between the steps on the same cores)
+    threads: int = 1
     progress: bool = True  # progress bars for training and rollouts (stderr)
 
     def __post_init__(self) -> None:
@@ -85,7 +92,8 @@ class TrainConfig:
         if self.mode == "eval" and not self.ckpt:
             raise ConfigError("mode=eval needs ckpt=<path to a .pt checkpoint>")
         for name, low in (("steps", 1), ("batch_size", 1), ("eval_every", 0), ("eval_episodes", 0),
-                          ("eval_horizon", 0), ("seed", 0), ("ckpt_every", 0), ("log_every", 1), ("videos", 0)):
+                          ("eval_horizon", 0), ("seed", 0), ("ckpt_every", 0), ("log_every", 1), ("videos", 0),
+                          ("threads", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -93,7 +101,8 @@ class TrainConfig:
             raise ConfigError(f"resume must be true or false, got {self.resume!r}")
         if self.precision not in PRECISIONS:
             raise ConfigError(f"precision must be one of {list(PRECISIONS)}, got {self.precision!r}")
-        self.precision = resolve_precision(self.precision)
+        if self.device not in DEVICES:
+            raise ConfigError(f"device must be one of {list(DEVICES)}, got {self.device!r}")
         if self.wandb not in WANDB_MODES:
             raise ConfigError(f"wandb must be one of {list(WANDB_MODES)}, got {self.wandb!r}")
         get_spec(self.policy.name)  # unknown policy fails at start-up
@@ -101,13 +110,11 @@ class TrainConfig:
             raise ConfigError(f"data.adapt must be one of {adapter_names()} (which generated dataset to train on), "
                               f"got {self.data.adapt!r}")
 
-    def _dataset_name(self) -> str:
-        """``<task>_<variant>_<adapt>[_<perturb>]``: generate.py's output folder name for the same settings."""
-        suffix = "" if self.task.perturb == "none" else f"_{self.task.perturb}"
-        return f"{self.task.name}_{self.task.variant}_{self.data.adapt}{suffix}"
-
     def data_path(self) -> Path:
-        return Path(self.data.path or f"data/generated/{self._dataset_name()}/demo.hdf5")
+        """``data.path``, else the ``demo.hdf5`` generate.py writes for this task and ``data.adapt``."""
+        if self.data.path:
+            return Path(self.data.path)
+        return generated_dir(self.task.name, self.task.variant, self.data.adapt, self.task.perturb) / "demo.hdf5"
 
     def generate_command(self) -> str:
         """The generate.py command that writes :meth:`data_path`'s default file."""
@@ -117,7 +124,10 @@ class TrainConfig:
         return "python generate.py " + " ".join(args)
 
     def out_dir(self) -> Path:
-        return Path(self.out or f"data/runs/{self._dataset_name()}_{self.policy.name}_seed{self.seed}")
+        if self.out:
+            return Path(self.out)
+        return training_dir(self.task.name, self.task.variant, self.data.adapt, self.task.perturb, self.policy.name,
+                            self.seed)
 
 
 def _bar_fields(progress: Progress) -> dict[str, str]:
@@ -130,14 +140,9 @@ def _bar_fields(progress: Progress) -> dict[str, str]:
     return fields
 
 
-def _write_json(path: Path, obj: object) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2))
-    os.replace(tmp, path)
-
-
 def _run_settings(cfg: TrainConfig, pcfg: Any) -> dict[str, Any]:
-    """What a resumed run must share with the checkpoint (steps, evaluation and logging may change)."""
+    """What a resumed run must share with the checkpoint (steps, evaluation, logging, device and threads may
+    change). The precision as asked: ``auto`` resumes on a machine that resolves it otherwise."""
     return fingerprint({"task": dataclasses.asdict(cfg.task), "policy": cfg.policy.name,
                         "policy_config": dataclasses.asdict(pcfg), "data": str(cfg.data_path().resolve()),
                         "seed": cfg.seed, "batch_size": cfg.batch_size, "precision": cfg.precision})
@@ -170,17 +175,41 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
     ``resume=true`` continues from ``<out>/last.pt`` (rewritten every ``ckpt_every`` steps with the training
     state, see :mod:`mgtorch.training.state`); a run resumed after a kill ends bit-identical to one that ran
     straight. ``on_step(step)`` runs after each step once its record and periodic checkpoint are written (tests
-    raise from it to stop a run as a kill would).
+    raise from it to stop a run as a kill would). The run holds ``out`` for its whole life (a second run into it
+    is refused, :func:`mgtorch.runs.claim_run_dir`); ``cfg.threads`` is set for the whole process. Ctrl-C raises
+    :class:`mgtorch.runs.RunInterrupted` naming the step the last checkpoint holds.
     """
+    device = resolve_device(cfg.device)  # device=cuda without a GPU fails here, before anything is written
+    precision = resolve_precision(cfg.precision, device)
+    threads = apply_threads(cfg.threads)
+    data = cfg.data_path()
+    if not data.is_file():
+        command = "python generate.py task=<task>" if cfg.data.path else cfg.generate_command()
+        fix = f"make it with `{command}` (or pass data.path=<file.hdf5>)"
+        raise DatasetError(f"no dataset at {data}; {fix}")
     out = cfg.out_dir()
+    with claim_run_dir(out, "training"), mujoco_warnings_to(out / LOG_NAME):
+        return _train(cfg, out, device, precision, threads, on_step)
+
+
+def _held_out(path: Path, windows: dict[str, Any]) -> SequenceDataset | None:
+    """The held-out demos (the file's mask/valid, else the last 10%), or None, said once, where there are none (a
+    file of one demo, an empty mask/valid); any other problem with them is the dataset's error."""
+    if not split_demos(path, list_demos(path), "valid"):
+        print(f"[mgtorch] no held-out demos: validation loss is off ({path} has a single demo or an empty "
+              f"mask/valid)", file=sys.stderr)
+        return None
+    return SequenceDataset(path, split="valid", **windows)
+
+
+def _train(cfg: TrainConfig, out: Path, device: torch.device, precision: str, threads: int,
+           on_step: Callable[[int], None] | None) -> dict[str, Any]:
+    """:func:`train`'s work once ``out`` is this process's, on ``device`` in the resolved ``precision``."""
     last_path, metrics_path = out / "last.pt", out / "metrics.jsonl"
     if not cfg.resume and (last_path.exists() or metrics_path.exists()):
         raise ConfigError(f"{out} already holds a training run; pass resume=true to continue it or choose "
                           f"another out=")
     resuming = cfg.resume and last_path.is_file()
-    if not cfg.data.path and not cfg.data_path().is_file():
-        raise DatasetError(f"no dataset at {cfg.data_path()}; make it with `{cfg.generate_command()}` (or pass "
-                           f"data.path=<file.hdf5>)")
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     random.seed(cfg.seed)
@@ -188,15 +217,12 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
     windows = {"seq_len": pcfg.seq_len, "pad_before": pcfg.pad_before, "pad_after": pcfg.pad_after,
                "action_space": pcfg.action_space}
     dataset = SequenceDataset(cfg.data_path(), split="train", **windows)
-    try:  # held-out demos (the file's mask/valid, else the last 10%); none when the file has a single demo
-        valid = SequenceDataset(cfg.data_path(), split="valid", **windows)
-    except DatasetError:
-        valid = None
+    valid = _held_out(cfg.data_path(), windows)
     valid_batches = validation_windows(valid, cfg.batch_size) if valid is not None else []
     warn_short_chunks_on_unheld_demos(dataset.attrs, pcfg, cfg.data_path())
     policy = make_policy(cfg.policy.name, pcfg, dataset.obs_dim, dataset.action_dim)
     policy.fit_normalizers(*dataset.all_steps())
-    policy.train()
+    policy.to(device).train()
     optimizer = make_optimizer(policy)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(pcfg, cfg.steps))
     settings = _run_settings(cfg, pcfg)
@@ -210,7 +236,6 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
         progress = Progress(**state["progress"])
         set_rng_state(state["rng"])
         print(f"[mgtorch] resuming {out} at step {progress.step}")
-    out.mkdir(parents=True, exist_ok=True)
     adapt = str(dataset.attrs.get("adapt", ""))
     name = "_".join(p for p in (cfg.task.name, cfg.task.variant, adapt, cfg.policy.name) if p)  # wandb group
     wandb_config = {**dataclasses.asdict(cfg), "policy_config": dataclasses.asdict(pcfg), "adapt": adapt}
@@ -221,16 +246,19 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
         progress.wandb_id = wandb_run.id
     log = MetricLog(metrics_path, resume=resuming, wandb_run=wandb_run)
     start, elapsed_before, first_step = time.time(), progress.elapsed_s, progress.step
+    saved_step = first_step if resuming else None  # the step last.pt holds
 
     # so that mode=eval rolls a checkpoint out where, and for as long as, it was scored
     trained_on = {"task": dataclasses.asdict(cfg.task), "eval_horizon": cfg.eval_horizon}
 
     def save_last() -> None:
+        nonlocal saved_step
         progress.elapsed_s = elapsed_before + time.time() - start
         state = {"settings": settings, "progress": dataclasses.asdict(progress), "optimizer": optimizer.state_dict(),
                  "scheduler": scheduler.state_dict(), "rng": rng_state()}
         save_policy(last_path, cfg.policy.name, pcfg, policy,
                     {"step": progress.step, "loss": progress.loss, "train_state": state, **trained_on})
+        saved_step = progress.step
 
     n_batches = batches_per_epoch(len(dataset), cfg.batch_size)
     bar = tqdm(total=cfg.steps, initial=progress.step, desc=f"training {name} seed {cfg.seed}", unit="step",
@@ -240,8 +268,8 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
             epoch, done = divmod(progress.step, n_batches)
             for indices in epoch_batches(len(dataset), cfg.batch_size, cfg.seed, epoch)[done:]:
                 # collated here, not by a DataLoader: each DataLoader iterator draws from the global RNG
-                batch = default_collate([dataset[i] for i in indices])
-                with autocast(cfg.precision):
+                batch = to_device(default_collate([dataset[i] for i in indices]), device)
+                with autocast(precision, device.type):
                     loss = policy.compute_loss(batch)["loss"].float()
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"loss became {loss.item()} at step {progress.step}")
@@ -257,13 +285,15 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
                 final = step >= cfg.steps
                 evaluation = (cfg.eval_every and step % cfg.eval_every == 0) or final
                 if evaluation and valid is not None:
-                    progress.valid_loss = validation_loss(policy, valid, valid_batches, cfg.seed + 1, cfg.precision)
+                    progress.valid_loss = validation_loss(policy, valid, valid_batches, cfg.seed + 1, precision)
                     record["valid_loss"] = progress.valid_loss
                 if cfg.eval_episodes and evaluation:
+                    # the same scenes for every training seed (EVAL_SCENE_SEED + i); the seed drives the sampling
                     progress.last_rate = evaluate(policy, cfg.task.name, cfg.task.variant, cfg.eval_episodes,
-                                                  cfg.eval_horizon, seed=10_000 + cfg.seed, perturb=cfg.task.perturb,
-                                                  videos=cfg.videos, video_dir=out / "videos",
-                                                  video_tag=f"step{step}_", progress=cfg.progress)
+                                                  cfg.eval_horizon, seed=EVAL_SCENE_SEED, sample_seed=cfg.seed,
+                                                  perturb=cfg.task.perturb, videos=cfg.videos,
+                                                  video_dir=out / "videos", video_tag=f"step{step}_",
+                                                  progress=cfg.progress)
                     record["success_rate"] = progress.last_rate
                     if progress.last_rate > progress.best_rate:
                         progress.best_rate = progress.last_rate
@@ -285,20 +315,25 @@ def train(cfg: TrainConfig, on_step: Callable[[int], None] | None = None) -> dic
         if progress.best_rate < 0:  # no evaluation ran: best is last
             save_policy(out / "best.pt", cfg.policy.name, pcfg, policy,
                         {"step": progress.step, "loss": progress.loss, **trained_on})
-    except BaseException:
+    except BaseException as error:
         bar.close()
         log.close(failed=True)
+        if isinstance(error, KeyboardInterrupt):  # the command line prints this, without a traceback
+            kept = f"{last_path} holds step {saved_step}" if saved_step is not None else "no checkpoint was written yet"
+            raise RunInterrupted(f"interrupted at step {progress.step} of {cfg.steps}; {kept}. Continue with the "
+                                 f"same command plus resume=true") from None
         raise
     bar.close()
     best = progress.best_rate if progress.best_rate >= 0 else None
     summary = {"task": cfg.task.name, "variant": cfg.task.variant, "policy": cfg.policy.name, "adapt": adapt,
-               "seed": cfg.seed, "steps": progress.step, "batch_size": cfg.batch_size, "precision": cfg.precision,
-               "policy_config": dataclasses.asdict(pcfg), "loss": progress.loss, "valid_loss": progress.valid_loss,
+               "seed": cfg.seed, "steps": progress.step, "batch_size": cfg.batch_size, "precision": precision,
+               "device": str(device), "threads": threads, "policy_config": dataclasses.asdict(pcfg),
+               "loss": progress.loss, "valid_loss": progress.valid_loss,
                "loss_finite": math.isfinite(progress.loss), "success_rate": progress.last_rate,
                "best_success_rate": best, "eval_episodes": cfg.eval_episodes, "eval_horizon": cfg.eval_horizon,
                "wall_time_s": round(progress.elapsed_s, 2), "data": str(cfg.data_path()), "out": str(out),
                "last": str(last_path), "best": str(out / "best.pt")}
-    _write_json(out / "summary.json", summary)
+    write_json(out / "summary.json", summary)  # a NaN loss is written as null
     log.close({k: v for k, v in summary.items() if k in ("success_rate", "best_success_rate", "wall_time_s")})
     return summary
 
@@ -325,7 +360,11 @@ def checkpoint_horizon(cfg: TrainConfig, meta: dict[str, Any], explicit: Collect
 def evaluate_checkpoint(cfg: TrainConfig, explicit: Collection[str] = ()) -> dict[str, Any]:
     """Roll ``cfg.ckpt`` out alone, in :func:`checkpoint_task`'s task for :func:`checkpoint_horizon` steps, with the
     policy config fields the command line sets (``++policy.overrides.<field>=``, inference fields only)."""
+    device = resolve_device(cfg.device)
+    threads = apply_threads(cfg.threads)
+    route_mujoco_warnings(None)  # not MUJOCO_LOG.TXT in the working directory
     policy, meta = load_policy(cfg.ckpt)
+    policy.to(device)
     # ++policy.overrides.<field>= on the command line: act with another inference setting (e.g. DDIM steps)
     inference = {k: v for k, v in cfg.policy.overrides.items() if f"policy.overrides.{k}" in explicit}
     if inference:
@@ -333,12 +372,13 @@ def evaluate_checkpoint(cfg: TrainConfig, explicit: Collection[str] = ()) -> dic
     task = checkpoint_task(cfg, meta, explicit)
     horizon = checkpoint_horizon(cfg, meta, explicit) or get_task(task.name, task.variant).horizon
     video_dir = Path(cfg.out) / "videos" if cfg.out else Path(cfg.ckpt).parent / "videos"
-    rate = evaluate(policy, task.name, task.variant, max(1, cfg.eval_episodes), horizon,
-                    seed=10_000 + cfg.seed, perturb=task.perturb, videos=cfg.videos, video_dir=video_dir,
+    rate = evaluate(policy, task.name, task.variant, max(1, cfg.eval_episodes), horizon, seed=EVAL_SCENE_SEED,
+                    sample_seed=cfg.seed, perturb=task.perturb, videos=cfg.videos, video_dir=video_dir,
                     video_tag=f"{Path(cfg.ckpt).stem}_", progress=cfg.progress)
     result = {"ckpt": cfg.ckpt, "policy": meta["name"], "task": task.name, "variant": task.variant,
               "perturb": task.perturb, "episodes": max(1, cfg.eval_episodes), "eval_horizon": horizon,
-              **({"inference": inference} if inference else {}), "success_rate": rate}
+              **({"inference": inference} if inference else {}), "device": str(device), "threads": threads,
+              "success_rate": rate}
     if cfg.videos and video_dir.is_dir():
         result["videos"] = str(video_dir)
     return result
