@@ -150,8 +150,12 @@ def validation_loss(policy: PolicyBase, dataset: SequenceDataset, batches: list[
 
 
 def _device(policy: PolicyBase) -> torch.device:
-    """The device the policy's weights live on (the trainer moves the whole module there)."""
-    return next(policy.parameters()).device
+    """The device the policy's weights live on (the trainer moves the whole module there); the CPU for a policy
+    without any (a scripted one)."""
+    tensor = next(iter(policy.parameters()), None)
+    if tensor is None:
+        tensor = next(iter(policy.buffers()), None)
+    return tensor.device if tensor is not None else torch.device("cpu")
 
 
 def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
