@@ -22,9 +22,10 @@ import torch
 
 from mgtorch.cli import run_cli
 from mgtorch.data.robomimic_io import first_nonfinite_step, read_dataset, validate_dataset
-from mgtorch.datagen.config import GenerateConfig, TaskConfig
+from mgtorch.datagen.config import GenerateConfig
 from mgtorch.datagen.runner import run_generation
 from mgtorch.datagen.source import SOURCE_DOC, load_source_demos
+from mgtorch.envs.config import TaskConfig
 from mgtorch.envs.registry import get_task
 from mgtorch.errors import DatasetError
 from mgtorch.training.dataset import SequenceDataset

@@ -20,8 +20,9 @@ import torch
 
 from mgtorch.data.robomimic_io import DatasetWriter, Episode, list_demos, read_episode, read_masks, write_dataset
 from mgtorch.data.split import split_train_valid, write_split
-from mgtorch.datagen.config import GenerateConfig, TaskConfig
+from mgtorch.datagen.config import GenerateConfig
 from mgtorch.datagen.runner import run_generation
+from mgtorch.envs.config import TaskConfig
 from mgtorch.errors import ConfigError
 from mgtorch.training.dataset import SequenceDataset as MGSequenceDataset
 
