@@ -69,3 +69,28 @@ def action_towards(env: ManipulationEnv, p: np.ndarray, R: np.ndarray, gripper: 
     a[:6] = env.controller.target_to_delta(env.data, p, R)
     a[6] = gripper
     return a
+
+
+# --- pieces every task's demonstrator uses --------------------------------------------------------------------
+OPEN, CLOSE = -1.0, 1.0
+
+
+def wrap_angle(a: float) -> float:
+    """`a` wrapped into [-pi, pi)."""
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+def pause(env: ManipulationEnv, rng: np.random.Generator, gripper: float) -> Iterator[np.ndarray]:
+    """A teleoperator's hesitation: 40% of the time, hold still for 1-5 control steps."""
+    if rng.random() < 0.4:
+        yield from hold(env, gripper, int(rng.integers(1, 6)))
+
+
+def grasp_from_above(env: ManipulationEnv, rng: np.random.Generator, p_grasp: np.ndarray, R: np.ndarray,
+                     speed: float) -> Iterator[np.ndarray]:
+    """Approach from above, descend, close, wait for the fingers."""
+    above = p_grasp + np.array([*rng.normal(0, 0.01, 2), rng.uniform(0.06, 0.12)])
+    yield from move_to(env, above, R, OPEN, speed)
+    yield from pause(env, rng, OPEN)
+    yield from move_to(env, p_grasp, R, OPEN, speed * rng.uniform(0.4, 0.7), tol=0.003)
+    yield from hold(env, CLOSE, int(rng.integers(6, 10)))
