@@ -21,6 +21,7 @@ from pathlib import Path
 import mujoco
 
 LOG_NAME = "mujoco_warnings.log"
+_routed = False  # whether this process has installed a handler (MuJoCo offers no way to read it back)
 _TIME = re.compile(r"\s*Time = \S+")
 
 
@@ -54,7 +55,17 @@ def _safely(emit: Callable[[], None], message: str) -> None:
 def route_mujoco_warnings(log_path: Path | None = None) -> None:
     """From now on, in this process, MuJoCo's warnings go to ``log_path`` (appended) or, with None, to Python
     warnings; never to ``MUJOCO_LOG.TXT``."""
+    global _routed
     mujoco.set_mju_user_warning(_to_python_warnings if log_path is None else _to_file(Path(log_path)))
+    _routed = True
+
+
+def ensure_mujoco_warnings_routed() -> None:
+    """Route MuJoCo's warnings to Python warnings unless something in this process already chose a route
+    (:func:`route_mujoco_warnings`). Every environment calls it, so code that builds one directly, outside the
+    entry points, keeps ``MUJOCO_LOG.TXT`` out of its working directory too."""
+    if not _routed:
+        route_mujoco_warnings(None)
 
 
 @contextmanager

@@ -215,15 +215,18 @@ def error_runs(baseline: Path, stack_source: Path, tmp_path_factory: pytest.Temp
     bad = root / "bad.hdf5"
     with h5py.File(bad, "w") as f:
         f.create_dataset("not_data", data=np.zeros(3))
-    procs = {}
+    procs, results = {}, {}
     for name, (overrides, _, _) in ERROR_CASES.items():
         out = baseline if name in ("existing_out", "resume_other_hold") else root / name
         cmd = command(stack_source, out, *[o.format(bad=bad) for o in overrides])
         procs[name] = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    results = {}
+        if out == baseline:  # one at a time: together, one would find the folder claimed by the other
+            _, err = procs[name].communicate(timeout=300)
+            results[name] = (procs[name].returncode, err)
     for name, proc in procs.items():
-        _, err = proc.communicate(timeout=300)
-        results[name] = (proc.returncode, err)
+        if name not in results:
+            _, err = proc.communicate(timeout=300)
+            results[name] = (proc.returncode, err)
     return results
 
 

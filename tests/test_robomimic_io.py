@@ -276,10 +276,10 @@ def _edit_attrs(fn):
 
 
 CORRUPTIONS = {
-    "missing": (lambda p: None, "not found.*record source demos first"),
+    "missing": (lambda p: None, "not found.*python generate.py"),
     "not_hdf5": (lambda p: p.write_text("actions,states\n1,2\n"), "not an HDF5 file"),
     "no_data_group": (_no_data, "no 'data' group"),
-    "no_demos": (_no_demos, "no demos.*record source demos first"),
+    "no_demos": (_no_demos, "no demos.*python generate.py"),
     "no_actions": (_drop("actions"), "demo_1 lacks 'actions'"),
     "no_states": (_drop("states"), "demo_1 lacks 'states'"),
     "no_obs": (_drop("obs"), "demo_1 lacks 'obs'"),

@@ -248,6 +248,7 @@ def test_a_second_training_into_a_running_ones_folder_is_refused(demo_file: Path
 UNSTABLE = textwrap.dedent("""
     import json, sys, warnings
     from pathlib import Path
+    import mujoco
     import numpy as np
     from mgtorch.envs.base import ManipulationEnv
     from mgtorch.errors import SimulationError
@@ -263,8 +264,9 @@ UNSTABLE = textwrap.dedent("""
             return str(error)
 
     mode, result = sys.argv[1], {}
-    if mode == "python":
-        route_mujoco_warnings(None)
+    if mode in ("python", "env_alone"):  # routed by hand, or by the environment itself
+        if mode == "python":
+            route_mujoco_warnings(None)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             result["error"] = unstable_step()
@@ -272,13 +274,20 @@ UNSTABLE = textwrap.dedent("""
     elif mode == "run_log":
         with mujoco_warnings_to(Path("run") / "mujoco_warnings.log"):
             result["error"] = unstable_step()
-    else:  # MuJoCo's default handler, for comparison
-        result["error"] = unstable_step()
+    else:  # MuJoCo's default handler and no mgtorch environment: the provocation does write the file
+        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><freejoint/><geom size='.1'/></body>"
+                                           "</worldbody></mujoco>")
+        d = mujoco.MjData(m)
+        d.qvel[:] = 1e5
+        d.qacc_warmstart[:] = np.nan
+        d.qfrc_applied[:] = np.inf
+        mujoco.mj_step(m, d)
+        result["error"] = "MuJoCo reported bad accelerations at step 0"
     print(json.dumps(result))
 """)
 
 
-@pytest.mark.parametrize("mode", ["default", "python", "run_log"])
+@pytest.mark.parametrize("mode", ["default", "python", "env_alone", "run_log"])
 def test_mujoco_warnings_stay_out_of_the_working_directory(mode: str, tmp_path: Path) -> None:
     (tmp_path / "run").mkdir()
     proc = subprocess.run([sys.executable, "-c", UNSTABLE, mode], cwd=tmp_path, capture_output=True, text=True,
@@ -287,15 +296,27 @@ def test_mujoco_warnings_stay_out_of_the_working_directory(mode: str, tmp_path: 
     result = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("{")))
     assert result["error"] == "MuJoCo reported bad accelerations at step 0"  # the env still detects it
     log = tmp_path / "MUJOCO_LOG.TXT"
-    if mode == "default":  # the provocation does make MuJoCo write its log where it runs
+    if mode == "default":  # without any mgtorch environment MuJoCo writes its log where it runs
         assert "Nan, Inf or huge value in QACC" in log.read_text()
         return
     assert not log.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["run"]
-    if mode == "python":
+    if mode in ("python", "env_alone"):
         assert result["warnings"] and all(w.startswith("MuJoCo: Nan, Inf or huge value in QACC") and "Time" not in w
                                           for w in result["warnings"])
     else:
         assert "Nan, Inf or huge value in QACC" in (tmp_path / "run" / "mujoco_warnings.log").read_text()
+
+
+def test_a_state_mujoco_reset_mid_step_is_problematic() -> None:
+    """On a velocity past its limit MuJoCo resets the state to the model's start inside mj_step and carries on;
+    the step ends looking calm, at the start pose, and only the warning counter tells."""
+    env = ManipulationEnv(task="stack", variant="D0")
+    env.reset(seed=0)
+    env.data.qvel[0] = 1e11  # above mjMAXVAL (1e10)
+    with pytest.raises(SimulationError, match="reset the simulation after a bad position or velocity"), \
+            pytest.warns(MujocoWarning, match="QVEL"):
+        env.act(np.zeros(7))
+    assert np.abs(env.data.qvel).max() < 1e3  # what the velocity check alone would have seen
 
 
 # --- problematic attempts ---------------------------------------------------------------------------------------

@@ -36,7 +36,7 @@ PathLike = str | os.PathLike[str]
 
 _DEMO_RE = re.compile(r"demo_(\d+)")
 _RESERVED_DATA_ATTRS = ("total", "env_args")
-_RECORD_HINT = "record source demos first (see README)"
+_RECORD_HINT = "make it with `python generate.py` (README, Generating data)"
 
 
 @dataclass

@@ -23,6 +23,7 @@ from mgtorch.envs.registry import get_task
 from mgtorch.envs.task import Task
 from mgtorch.errors import ConfigError, SimulationError, UnknownNameError
 from mgtorch.geometry_np import make_pose, quat_hemisphere, quat_to_matrix, quat_wxyz_to_xyzw
+from mgtorch.mujoco_log import ensure_mujoco_warnings_routed
 
 CONTROL_HZ = 20
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
@@ -77,6 +78,7 @@ class ManipulationEnv:
     """A task's scene with the Panda, its controller and the bookkeeping generation needs (`datagen_info`)."""
 
     def __init__(self, cfg: EnvConfig | None = None, **overrides: object) -> None:
+        ensure_mujoco_warnings_routed()  # MuJoCo's warnings never land in MUJOCO_LOG.TXT in the user's folder
         if cfg is None:
             try:
                 cfg = EnvConfig(**overrides)  # type: ignore[arg-type]
@@ -223,6 +225,11 @@ class ManipulationEnv:
             raise SimulationError(f"simulation diverged at step {self.num_steps} (non-finite or huge velocity)")
         if self._warnings[mujoco.mjtWarning.mjWARN_BADQACC] > 0:
             raise SimulationError(f"MuJoCo reported bad accelerations at step {self.num_steps}")
+        # on a bad position or velocity MuJoCo resets the state to the model's start and carries on: an attempt
+        # would continue from there unflagged
+        if self._warnings[mujoco.mjtWarning.mjWARN_BADQPOS] > 0 or self._warnings[mujoco.mjtWarning.mjWARN_BADQVEL] > 0:
+            raise SimulationError(f"MuJoCo reset the simulation after a bad position or velocity at step "
+                                  f"{self.num_steps}")
 
     # --- state -------------------------------------------------------------------------------------------------
     def get_state(self) -> np.ndarray:

@@ -12,7 +12,7 @@
 Why both: a delta action depends on how far the measured pose lags the target, i.e. on the arm's velocity, which
 low-dim observations show only through the observation history (diffusion with one observation step instead of two
 fell from 56-78% to 12-20% on Stack D0 with deltas); an absolute target leaves that lag to the controller. Measured
-on Stack D0 at the CPU budgets of the README, neither space beat the other.
+on Stack D0 at the CPU budgets of docs/results_history.md, neither space beat the other.
 """
 
 from __future__ import annotations

@@ -148,7 +148,8 @@ def _run_settings(cfg: TrainConfig, pcfg: Any) -> dict[str, Any]:
                         "seed": cfg.seed, "batch_size": cfg.batch_size, "precision": cfg.precision})
 
 
-# Stack D0, diffusion on demos that end at the first success: 58% with 8 actions per chunk, 1.3% with 4 (README)
+# Stack D0, diffusion on demos that end at the first success: 8 actions per chunk held up, 4 collapsed
+# (docs/results_history.md, "Compact vs published size")
 MIN_ACTION_STEPS_WITHOUT_HOLD = 8
 
 
@@ -164,7 +165,8 @@ def warn_short_chunks_on_unheld_demos(attrs: dict[str, Any], pcfg: Any, path: Pa
         return
     warnings.warn(f"{path} was generated with datagen.success_hold_steps=0 (demos end at the first success) and "
                   f"the policy executes n_action_steps={n_action_steps} per chunk; on such data fewer than "
-                  f"{MIN_ACTION_STEPS_WITHOUT_HOLD} collapsed in our runs (README). Regenerate with the default "
+                  f"{MIN_ACTION_STEPS_WITHOUT_HOLD} collapsed in measured runs (docs/results_history.md). "
+                  f"Regenerate with the default "
                   f"datagen.success_hold_steps=10, or set ++policy.overrides.n_action_steps="
                   f"{MIN_ACTION_STEPS_WITHOUT_HOLD}", UserWarning, stacklevel=2)
 
