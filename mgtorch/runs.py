@@ -93,6 +93,53 @@ def claim_run_dir(out: Path, what: str) -> Iterator[Path]:
         os.close(fd)  # releases the lock; the file stays (deleting it would let two runs lock different files)
 
 
+def check_run_dir(out: Path, what: str) -> None:
+    """:func:`claim_run_dir`'s refusals, checked without creating or locking anything, so that a run whose out= can
+    never be used fails at once rather than after minutes of preparation (recording source demos, say)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"out={out} is a file, not a folder; choose another out= for the {what} run")
+    blocker = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
+    if blocker is not None:
+        raise ConfigError(f"cannot create out={out}: {blocker} is a file, not a folder; choose another out= for "
+                          f"the {what} run")
+    existing = next(p for p in (out, *out.parents) if p.exists())
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ConfigError(f"cannot write to out={out} (Permission denied); choose a folder you can write to "
+                          f"(out=...)")
+    lock = out / LOCK_NAME
+    if lock.is_file():
+        fd = os.open(lock, os.O_RDONLY | os.O_CLOEXEC)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)  # fails while a run holds it exclusively
+        except BlockingIOError:
+            raise ConfigError(f"{out} is in use by another process{_lock_owner(fd)} running a {what} there; wait "
+                              f"for it to finish or choose another out=") from None
+        finally:
+            os.close(fd)
+
+
+@contextmanager
+def recording_lock(path: Path) -> Iterator[None]:
+    """Hold ``path``'s recording lock (``.<name>.lock`` beside it) until the block ends, waiting for another
+    process that holds it: runs that need the same missing file (source demos recorded on first use) record it
+    once, one after the other, instead of writing it together. Check for the file again inside the block."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path.with_name(f".{path.name}.lock"), os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            print(f"[mgtorch] another process{_lock_owner(fd)} is recording {path}; waiting for it", flush=True)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)
+
+
 # --- JSON -------------------------------------------------------------------------------------------------------
 def finite(obj: Any) -> Any:
     """``obj`` with every non-finite float (NaN, +-inf, numpy's too) replaced by None, in dicts, lists and tuples."""

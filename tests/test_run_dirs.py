@@ -181,6 +181,29 @@ def test_unusable_out_exits_with_one_sentence(case: str, text: str, unusable_out
 
 
 @pytest.mark.slow
+def test_runs_needing_the_same_missing_source_record_it_once(tmp_path: Path) -> None:
+    """Two generations started together, each into its own out=, both needing the default source file that does
+    not exist yet: one records it while the other waits, then both generate from it (written together, the file
+    was corrupt and both runs failed)."""
+    cmds = [[sys.executable, str(REPO / "generate.py"), f"out={name}", "num_source_demos=2", "num_demos=1",
+             "progress=false", "physical_validity=false", f"hydra.run.dir={name}.hydra"] for name in ("a", "b")]
+    procs = [subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              env={**os.environ, "PYTHONPATH": str(REPO)}) for cmd in cmds]
+    outs = [proc.communicate(timeout=600) for proc in procs]
+    for proc, (_, stderr) in zip(procs, outs, strict=True):
+        assert proc.returncode == 0, stderr
+    stdout = "".join(o for o, _ in outs)
+    assert stdout.count("recording 2 with the scripted demonstrator") == 1, stdout
+    sources = list((tmp_path / "data" / "source").glob("*.hdf5"))
+    assert len(sources) == 1
+    with h5py.File(sources[0], "r") as f:
+        assert sorted(f["data"]) == ["demo_0", "demo_1"]
+    for name in ("a", "b"):
+        assert json.loads((tmp_path / name / "stats.json").read_text())["source"] == str(sources[0].relative_to(
+            tmp_path))
+
+
+@pytest.mark.slow
 def test_a_second_generation_into_a_running_ones_folder_is_refused(stack_source: Path, tmp_path: Path) -> None:
     """The first run is left alone by the second; Ctrl-C then stops it with the resume hint and no traceback, and
     the hint is right: resuming completes the file."""

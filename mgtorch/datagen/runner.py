@@ -42,7 +42,15 @@ from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.registry import get_task
 from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.mujoco_log import LOG_NAME, mujoco_warnings_to, route_mujoco_warnings
-from mgtorch.runs import RunInterrupted, claim_run_dir, generated_dir, write_json, write_text
+from mgtorch.runs import (
+    RunInterrupted,
+    check_run_dir,
+    claim_run_dir,
+    generated_dir,
+    recording_lock,
+    write_json,
+    write_text,
+)
 
 
 class AttemptOutcome(NamedTuple):
@@ -192,15 +200,18 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
         raise ConfigError(f"datagen.subtask_term_offset_range has {len(cfg.datagen.subtask_term_offset_range)} "
                           f"entries; task {task.name!r} has {len(task.subtasks)} subtasks")
     source, out = resolve_paths(cfg)
+    check_run_dir(out, "generation")  # an unusable out= fails now, not after recording source demos
     if not source.exists():
         if cfg.source:
             raise DatasetError(f"source file {source} not found; give an existing robomimic HDF5 with "
                                f"datagen_info (source=...) or leave source empty to record demos")
-        print(f"[mgtorch] no source demos at {source}: recording {cfg.num_source_demos} with the scripted "
-              f"demonstrator")
-        st = record_source_demos(cfg.task.name, "D0", cfg.num_source_demos, source, seed=cfg.seed,
-                                 progress=cfg.progress, success_hold_steps=cfg.datagen.success_hold_steps)
-        print(f"[mgtorch] recorded {st.num_demos} source demos in {st.num_attempts} attempts -> {source}")
+        with recording_lock(source):  # runs started together record the missing source once, one after another
+            if not source.exists():
+                print(f"[mgtorch] no source demos at {source}: recording {cfg.num_source_demos} with the scripted "
+                      f"demonstrator")
+                st = record_source_demos(cfg.task.name, "D0", cfg.num_source_demos, source, seed=cfg.seed,
+                                         progress=cfg.progress, success_hold_steps=cfg.datagen.success_hold_steps)
+                print(f"[mgtorch] recorded {st.num_demos} source demos in {st.num_attempts} attempts -> {source}")
     load_source_demos(source, task)  # fail early on a malformed source file, before any output exists
     with claim_run_dir(out, "generation"), mujoco_warnings_to(out / LOG_NAME):
         return _generate(cfg, source, out, config_yaml)
