@@ -1,0 +1,3 @@
+name: threading
+variant: D0
+perturb: none
