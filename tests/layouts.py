@@ -6,4 +6,5 @@ from __future__ import annotations
 OBJECT_OBS = {
     "stack": (23, {"cubeA": (0, 3), "cubeB": (7, 10)}),
     "square": (20, {"nut": (0, 3), "peg": (10, 13)}),
+    "threading": (20, {"needle": (0, 3), "tripod": (10, 13)}),
 }

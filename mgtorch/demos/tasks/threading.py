@@ -24,7 +24,7 @@ ALIGNED = 0.0012  # m: lateral error of tip and shaft centre off the hole's axis
 MAX_ALIGN_STEPS = 40  # control steps the line-up may take before the push starts anyway
 
 
-def _insertion_direction(T_needle: np.ndarray, T_tripod: np.ndarray) -> np.ndarray:
+def insertion_direction(T_needle: np.ndarray, T_tripod: np.ndarray) -> np.ndarray:
     """Unit horizontal direction [3] (world) the shaft moves along through the hole: the hole's axis (the
     tripod's x), pointing from the needle's side of the ring to the other."""
     axis = T_tripod[:3, 0].copy()
@@ -60,7 +60,7 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return axis_angle_to_matrix(axis / s * np.arctan2(s, c)) if s > 1e-12 else np.eye(3)
 
 
-def _servo_shaft(env: ManipulationEnv, goal: np.ndarray, direction: np.ndarray, speed: float,
+def servo_shaft(env: ManipulationEnv, goal: np.ndarray, direction: np.ndarray, speed: float,
                  rot_gain: float = 0.5) -> np.ndarray:
     """One action [7] moving the measured shaft centre towards `goal` (at most `speed` m) and turning the hand so
     the measured needle points along `direction` (a fraction `rot_gain` of the error per step)."""
@@ -105,7 +105,7 @@ def threading_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator
     go. Per demo: speed, approach and lift heights, via-point, stand-off before the hole, push speed, pauses."""
     speed = rng.uniform(0.012, 0.02)
     TN, TT = env.object_pose("needle"), env.object_pose("tripod")
-    d = _insertion_direction(TN, TT)
+    d = insertion_direction(TN, TT)
     needle_yaw = heading(TN[:3, :3])
     # the needle's yaw once its tip (its -y) points along d
     turn = wrap_angle(np.arctan2(d[0], -d[1]) - needle_yaw)
@@ -133,21 +133,21 @@ def threading_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator
     yield from pause(env, rng, CLOSE)
     # down to the hole's height and line the tip up with its axis, watching the needle
     for _ in range(int(rng.integers(8, 12))):
-        yield _servo_shaft(env, lineup, d, speed * 0.5)
+        yield servo_shaft(env, lineup, d, speed * 0.5)
     for _ in range(MAX_ALIGN_STEPS):
         if _lateral(env, d) < ALIGNED:
             break
-        yield _servo_shaft(env, transform_points(env.object_pose("tripod"), RING_CENTRE) - standoff * d, d, 0.004)
+        yield servo_shaft(env, transform_points(env.object_pose("tripod"), RING_CENTRE) - standoff * d, d, 0.004)
     # push through: the goal runs along the axis (re-measured from the ring each tick) to the ring's centre
     push = rng.uniform(0.003, 0.005)
     depth = standoff
     while depth > 0.0:
         depth = max(depth - push, 0.0)
         ring = transform_points(env.object_pose("tripod"), RING_CENTRE)
-        yield _servo_shaft(env, ring - depth * d, d, 2 * push)
+        yield servo_shaft(env, ring - depth * d, d, 2 * push)
     for _ in range(int(rng.integers(12, 18))):
         ring = transform_points(env.object_pose("tripod"), RING_CENTRE)
-        yield _servo_shaft(env, ring, d, push)
+        yield servo_shaft(env, ring, d, push)
     yield from pause(env, rng, CLOSE)
     # let go (the needle stays threaded, hanging in the ring) and back off upwards
     yield from hold(env, OPEN, int(rng.integers(6, 10)))
