@@ -1,5 +1,5 @@
 """The Square demonstrator: grasp the nut's handle with the wrist planned off its stops, carry the ring over the
-peg, servo it down the peg, let go."""
+peg, servo it down the peg, let go (`place_nut_on_peg`, which NutAssembly's demonstrator runs for both nuts)."""
 
 from __future__ import annotations
 
@@ -25,11 +25,11 @@ from mgtorch.geometry_np import heading, rotation_about_z
 WRIST_MARGIN = 0.35  # rad kept between the planned joint-7 angle and its stops (the estimate below is rough)
 
 
-def _square_wrist_plan(env: ManipulationEnv, nut_yaw: float, peg_yaw: float) -> tuple[float, float]:
+def nut_wrist_plan(env: ManipulationEnv, nut_yaw: float, peg_yaw: float, n_fold: int = 4) -> tuple[float, float]:
     """Grasp yaw and turn for the nut that keep the wrist (joint 7, +/-2.9 rad) off its stops.
 
     The hand grasps the handle with the fingers across it, one of two yaws half a turn apart; the nut goes on
-    the peg in one of four yaws (the peg's quarter-turn symmetry), preferably with the handle towards the robot
+    the peg in one of `n_fold` yaws (the peg's symmetry: a square peg's 4), preferably with the handle towards the robot
     (nut yaw ~ pi), which keeps the far side of the ring within reach, else sideways. With the gripper pointing
     down, joint 7 turns against the hand's yaw: q7 ~ q7_now - (yaw - yaw_now). Of the feasible pairs, the one
     with the handle nearest the robot's side, then the smallest wrist excursion.
@@ -40,8 +40,8 @@ def _square_wrist_plan(env: ManipulationEnv, nut_yaw: float, peg_yaw: float) -> 
     best, best_score = None, np.inf
     for k in range(2):
         g = yaw_now + wrap_angle(nut_yaw + k * np.pi - yaw_now)  # the hand turns the short way to the grasp
-        for j in range(4):
-            final = peg_yaw + j * np.pi / 2
+        for j in range(n_fold):
+            final = peg_yaw + j * 2 * np.pi / n_fold
             turn = wrap_angle(final - nut_yaw)
             q_grasp, q_end = q7 - (g - yaw_now), q7 - (g + turn - yaw_now)
             if not all(lo + WRIST_MARGIN < q < hi - WRIST_MARGIN for q in (q_grasp, q_end)):
@@ -54,15 +54,17 @@ def _square_wrist_plan(env: ManipulationEnv, nut_yaw: float, peg_yaw: float) -> 
     return best
 
 
-def square_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np.ndarray]:
-    """Grasp the handle, carry the nut over the peg with the handle turned towards the robot (keeps the far
-    side of the ring within reach), line the ring up with the peg, lower it, let go."""
-    speed = rng.uniform(0.012, 0.02)
-    TN, TP = env.object_pose("nut"), env.object_pose("peg")
-    grasp_yaw, turn = _square_wrist_plan(env, heading(TN[:3, :3]), heading(TP[:3, :3]))
+def place_nut_on_peg(env: ManipulationEnv, rng: np.random.Generator, nut: str, peg: str, handle_x: float,
+                     speed: float) -> Iterator[np.ndarray]:
+    """Grasp the nut's handle (its centre `handle_x` m along the nut's x axis), carry the nut over the peg with
+    the handle turned towards the robot (keeps the far side of the ring within reach), line the ring up with the
+    peg, lower it, let go and lift. The peg's symmetry (`Task.symmetries`) gives the yaws the nut may end in."""
+    TN, TP = env.object_pose(nut), env.object_pose(peg)
+    n_fold = env.task.symmetries.get(peg, 1)
+    grasp_yaw, turn = nut_wrist_plan(env, heading(TN[:3, :3]), heading(TP[:3, :3]), n_fold)
     R = rotation_about_z(grasp_yaw) @ R_DOWN
     # grasp the handle's outer part: centred on the handle, the 18 mm pads would graze the ring's wall
-    handle = TN[:3, :3] @ np.array([HANDLE_X + 0.01, 0.0, 0.0]) + TN[:3, 3]
+    handle = TN[:3, :3] @ np.array([handle_x + 0.01, 0.0, 0.0]) + TN[:3, 3]
     # the pads reach 8 mm past the grip site: grasp a little above the handle's centre so they stay off the table
     yield from grasp_from_above(env, rng, handle + np.array([0, 0, rng.uniform(0.006, 0.01)]), R, speed)
     p = env.eef_pose()[:3, 3]
@@ -73,13 +75,19 @@ def square_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np
     R_ins = rotation_about_z(grasp_yaw + turn) @ R_DOWN
     # carry over the peg and turn, then servo the measured ring centre onto the peg axis while lowering
     hover = z_top + rng.uniform(0.03, 0.05)
-    eef, pn = env.eef_pose()[:3, 3], env.object_pose("nut")[:3, 3]
+    eef, pn = env.eef_pose()[:3, 3], env.object_pose(nut)[:3, 3]
     via = np.array([TP[0, 3], TP[1, 3], hover]) + rng.normal(0, 0.01, 3) * [1, 1, 0]
     # the nut turns with the hand about the grasp point: aim the eef where the turned ring lands on `via`
     yield from move_to(env, via - rotation_about_z(turn) @ (pn - eef), R_ins, CLOSE, speed, tol=0.01)
     for z_nut, n in ((hover, 12), (z_top + 0.01, 15), (z_top - rng.uniform(0.04, 0.07), 20)):
-        yield from servo_object(env, "nut", np.array([TP[0, 3], TP[1, 3], z_nut]), R_ins, CLOSE, n,
+        yield from servo_object(env, nut, np.array([TP[0, 3], TP[1, 3], z_nut]), R_ins, CLOSE, n,
                                 speed * 0.5)
     yield from hold(env, OPEN, int(rng.integers(6, 10)))
     p = env.eef_pose()[:3, 3]
     yield from move_to(env, p + np.array([0, 0, rng.uniform(0.05, 0.1)]), R_ins, OPEN, speed)
+
+
+def square_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np.ndarray]:
+    """The nut onto the peg (`place_nut_on_peg`) at a speed drawn per demo."""
+    speed = rng.uniform(0.012, 0.02)
+    yield from place_nut_on_peg(env, rng, "nut", "peg", HANDLE_X, speed)

@@ -1,8 +1,9 @@
 """Square: grasp a square nut by its handle and place it over a square peg (robosuite NutAssemblySquare).
 
-Scene (robosuite's pegs arena, ``square.xml``): table top at z = 0.82; the square peg (0.032 m square, top
-0.13 m above the table) at (0.23, 0.10); the round peg (r 0.02 m) at (0.23, -0.10) in D0 only (MimicGen's D1/D2
-move it out of the scene); the nut's hole is 0.0455 m square (6.75 mm of clearance per side).
+Scene (robosuite's pegs arena, ``pegs_arena.xml``, shared with NutAssembly): table top at z = 0.82; the square
+peg (0.032 m square, top 0.13 m above the table) at (0.23, 0.10); the round peg (r 0.02 m) at (0.23, -0.10) in D0
+only (MimicGen's D1/D2 move it out of the scene); the nut's hole is 0.0455 m square (6.75 mm of clearance per
+side).
 
 Reset distributions (MimicGen's Square_D0/D1/D2, about the table centre): D0 nut x in (-0.115, -0.11), y in
 (0.11, 0.225), pegs fixed; D1 nut x in (-0.115, 0.115), y in (-0.255, 0.255), the peg x in (-0.1, 0.3),
@@ -42,10 +43,20 @@ RANGES = {  # variant -> (nut x range, nut y range, peg x range, peg y range, pe
 }
 
 
-def _set_fixture(env, body: str, xy: np.ndarray, yaw: float = 0.0) -> None:
+def set_fixture(env, body: str, xy: np.ndarray, yaw: float = 0.0) -> None:
+    """Pose a peg (a mocap body): its centre at `xy` [2] and z = PEG_Z, turned by `yaw` about world z."""
     mid = env.model.body(body).mocapid[0]
     env.data.mocap_pos[mid] = (xy[0], xy[1], PEG_Z)
     env.data.mocap_quat[mid] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+
+
+def nut_on_peg(env, nut: str, peg: str) -> bool:
+    """robosuite's `on_peg` with its release check: the nut's centre within ON_PEG_XY of the peg's axis in x and
+    in y and below ON_PEG_Z, and the grip site more than RELEASE_DIST from the nut's centre."""
+    pn = env.data.xpos[env.body_ids[nut]]
+    pp = env.data.xpos[env.body_ids[peg]]
+    on_peg = abs(pn[0] - pp[0]) < ON_PEG_XY and abs(pn[1] - pp[1]) < ON_PEG_XY and pn[2] < ON_PEG_Z
+    return bool(on_peg and np.linalg.norm(env.data.site_xpos[env.site_id] - pn) > RELEASE_DIST)
 
 
 class Square(Task):
@@ -72,17 +83,14 @@ class Square(Task):
             nut = sample_clear_of(rng, lambda: np.array([rng.uniform(*nx), rng.uniform(*ny)]),
                                   [(peg, NUT_RADIUS + PEG_RADIUS), (round_peg, NUT_RADIUS + ROUND_PEG_RADIUS)])
         place_free_body(env, "nut", nut, TABLE_Z + NUT_HALF_HEIGHT, rng.uniform(0, 2 * np.pi))
-        _set_fixture(env, "peg", peg, peg_yaw)
-        _set_fixture(env, "round_peg", round_peg)
+        set_fixture(env, "peg", peg, peg_yaw)
+        set_fixture(env, "round_peg", round_peg)
 
     def subtask_signals(self, env) -> dict[str, bool]:
         return {"grasp": env.is_grasping("nut")}
 
     def is_success(self, env) -> bool:
-        pn = env.data.xpos[env.body_ids["nut"]]
-        pp = env.data.xpos[env.body_ids["peg"]]
-        on_peg = abs(pn[0] - pp[0]) < ON_PEG_XY and abs(pn[1] - pp[1]) < ON_PEG_XY and pn[2] < ON_PEG_Z
-        return bool(on_peg and np.linalg.norm(env.data.site_xpos[env.site_id] - pn) > RELEASE_DIST)
+        return nut_on_peg(env, "nut", "peg")
 
     def object_obs(self, env) -> np.ndarray:
         pn, qn = pose_obs(env, "nut")
