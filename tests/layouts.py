@@ -4,6 +4,7 @@ from __future__ import annotations
 
 # task -> (size, object -> (index of its position, index of its (x, y, z, w) quaternion))
 OBJECT_OBS = {
+    "nut_assembly": (20, {"nut": (0, 3), "round_nut": (10, 13)}),
     "stack": (23, {"cubeA": (0, 3), "cubeB": (7, 10)}),
     "square": (20, {"nut": (0, 3), "peg": (10, 13)}),
 }

@@ -1,0 +1,3 @@
+name: nut_assembly
+variant: D0
+perturb: none
