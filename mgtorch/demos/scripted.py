@@ -12,6 +12,7 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 
+from mgtorch.demos.tasks.coffee import coffee_script
 from mgtorch.demos.tasks.square import square_script
 from mgtorch.demos.tasks.stack import stack_script
 from mgtorch.envs.base import ManipulationEnv
@@ -20,7 +21,8 @@ from mgtorch.registry import Registry
 Script = Callable[[ManipulationEnv, np.random.Generator], Iterator[np.ndarray]]
 
 # task name -> its demonstrator
-SCRIPTS: Registry[Script] = Registry("demonstrator", {"square": square_script, "stack": stack_script},
+SCRIPTS: Registry[Script] = Registry("demonstrator", {"coffee": coffee_script, "square": square_script,
+                                                     "stack": stack_script},
                                      unknown="no scripted demonstrator for task {name!r}; available: {choices}")
 register_script = SCRIPTS.register
 get_script = SCRIPTS.lookup
