@@ -1,0 +1,3 @@
+name: coffee
+variant: D0
+perturb: none
