@@ -12,6 +12,7 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 
+from mgtorch.demos.tasks.coffee import coffee_script
 from mgtorch.demos.tasks.nut_assembly import nut_assembly_script
 from mgtorch.demos.tasks.square import square_script
 from mgtorch.demos.tasks.stack import stack_script
@@ -23,6 +24,7 @@ Script = Callable[[ManipulationEnv, np.random.Generator], Iterator[np.ndarray]]
 
 # task name -> its demonstrator
 SCRIPTS: Registry[Script] = Registry("demonstrator", {
+    "coffee": coffee_script,
     "nut_assembly": nut_assembly_script,
     "square": square_script,
     "stack": stack_script,

@@ -9,12 +9,13 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from mgtorch.envs.task import Task
-from mgtorch.envs.tasks import nut_assembly, square, stack, threading
+from mgtorch.envs.tasks import coffee, nut_assembly, square, stack, threading
 from mgtorch.errors import UnknownNameError
 from mgtorch.registry import Registry
 
 TASKS: Registry[type[Task]] = Registry(
     "task", {task.name: task for task in (
+        coffee.Coffee,
         nut_assembly.NutAssembly,
         square.Square,
         stack.Stack,
