@@ -297,3 +297,27 @@ def test_a_file_that_is_not_ours_gets_one_clear_error(tmp_path: Path, capsys: py
     (tmp_path / "notes.hdf5").write_text("not hdf5")
     assert main([str(tmp_path / "notes.hdf5")]) == 2
     assert "not an HDF5 file" in capsys.readouterr().err
+
+
+def test_a_success_past_frankas_limits_is_not_kept(demo_file: Path, tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """With joint-speed limits far below what the arm needs, every success goes past them: none is kept, each is
+    counted as over the speed limit; with reject_over_limits=false the same attempts are kept, and their measured
+    speed does exceed the lowered limits (so the rejection decided on the real measurement)."""
+    import mgtorch.datagen.validity as validity
+
+    monkeypatch.setattr(validity, "SPEED_LIMITS", tuple(0.05 * v for v in SPEED_LIMITS))  # what the probe reads
+    runs = {}
+    threads = torch.get_num_threads()
+    try:
+        for reject in (True, False):
+            runs[reject] = run_generation(GenerateConfig(
+                task=TaskConfig("stack", "D0"), source=str(demo_file), num_demos=2, guarantee=False,
+                out=str(tmp_path / f"run_{reject}"), progress=False, reject_over_limits=reject))
+    finally:
+        torch.set_num_threads(threads)
+    kept, rejected = runs[False], runs[True]
+    assert kept["num_success"] >= 1 and kept["num_over_limits"] == 0
+    assert kept["physical_validity"]["speed_ratio_max"] > 1.0
+    assert rejected["num_success"] == 0 and rejected["num_demos_in_file"] == 0 and rejected["success_rate"] == 0.0
+    assert rejected["num_over_limits"] == kept["num_success"] == rejected["over_limits"]["speed"]

@@ -9,7 +9,9 @@ run started into the same folder is refused and the first one's files are left a
 Physical validity (`physical_validity=true`): every attempt is measured at every physics step while it runs (a
 `ValidityProbe` on the worker's environment, mgtorch/datagen/validity.py) and the numbers of the kept ones are
 counted; progress.json holds the sums and maxima of the demos counted so far, and a resumed run measures from the
-file (re-simulating) any kept demo they do not cover.
+file (re-simulating) any kept demo they do not cover. With `reject_over_limits=true` (the default) a success whose
+arm went past Franka's speed, torque or range limits at any physics step is not kept (Franka's reflexes would have
+stopped the real arm): kept demos hold within the limits, and stats.json counts the rejected ones by limit.
 """
 
 from __future__ import annotations
@@ -65,6 +67,7 @@ class AttemptOutcome(NamedTuple):
     num_steps: int
     error: str
     validity: PhysicalValidity | None  # measured while it ran (physical_validity=true, kept successes)
+    over_limits: tuple[str, ...] = ()  # a success not kept: the Franka limits it went past (reject_over_limits)
 
 
 def problem_reason(error: str) -> str:
@@ -88,6 +91,8 @@ class Progress:
     num_problematic: int = 0
     subtask_failures: dict[str, int] = field(default_factory=dict)
     problematic_reasons: dict[str, int] = field(default_factory=dict)  # problem_reason -> attempts
+    num_over_limits: int = 0  # successes not kept for going past Franka's limits (reject_over_limits)
+    over_limits: dict[str, int] = field(default_factory=dict)  # limit -> such attempts (one attempt: 1 or more)
     lengths: list[int] = field(default_factory=list)
     control_steps: int = 0  # of every attempt consumed (kept or not)
     wall_time: float = 0.0
@@ -105,6 +110,10 @@ class Progress:
             self.lengths.append(r.num_steps)
             if r.validity is not None:
                 self.physical_validity.merge(r.validity)
+        elif r.over_limits:
+            self.num_over_limits += 1
+            for name in r.over_limits:
+                self.over_limits[name] = self.over_limits.get(name, 0) + 1
         elif r.problematic:
             self.num_problematic += 1
             reason = problem_reason(r.error)
@@ -159,16 +168,20 @@ def _run_attempt(a: int) -> AttemptOutcome:
         r = generate_attempt(env, _W["sources"], _W["adapter"], cfg.datagen, rng, record=True)
     finally:
         env.monitor = None
-    keep = r.success or cfg.keep_failed
+    validity = probe.result() if probe is not None and r.success else None
+    over_limits = tuple(validity.limits_exceeded()) if validity is not None and cfg.reject_over_limits else ()
+    success = r.success and not over_limits
+    failed_subtask = "over_limits" if over_limits else r.failed_subtask
     ep = None
-    if keep and r.recorder is not None and len(r.recorder) > 0:
+    if (success or cfg.keep_failed) and r.recorder is not None and len(r.recorder) > 0:
         ep = r.recorder.episode({"src_demo_index": int(r.src_demo_indices[0]),
                                  "src_demo_indices": np.asarray(r.src_demo_indices, dtype=np.int64),
-                                 "attempt": a, "failed_subtask": r.failed_subtask or "",
+                                 "attempt": a, "failed_subtask": failed_subtask or "",
                                  "perturb_dir": env.perturb_dir.copy()})
-    validity = probe.result() if probe is not None and r.success and ep is not None else None
-    return AttemptOutcome(a, r.success, r.problematic, r.failed_subtask, r.src_demo_indices, ep, r.num_steps,
-                          r.error, validity)
+    if not success or ep is None:
+        validity = None
+    return AttemptOutcome(a, success, r.problematic, failed_subtask, r.src_demo_indices, ep, r.num_steps,
+                          r.error, validity, over_limits)
 
 
 # --- main side --------------------------------------------------------------------------------------------------
@@ -370,6 +383,8 @@ def _stats(prog: Progress, cfg: GenerateConfig, source: Path, out: Path) -> dict
         "num_control_steps": prog.control_steps,  # all attempts' (a resumed run: since progress.json had it)
         "subtask_failures": prog.subtask_failures,
         "problematic_reasons": prog.problematic_reasons,  # the simulator's errors, step numbers and values removed
+        # successes not kept because the arm went past Franka's limits (reject_over_limits), and which limits
+        "num_over_limits": prog.num_over_limits, "over_limits": prog.over_limits,
         "wall_time_s": prog.wall_time,
         "demos_per_min": prog.num_success / max(prog.wall_time, 1e-9) * 60,
         "workers": cfg.workers, "seed": cfg.seed,

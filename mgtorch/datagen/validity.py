@@ -90,6 +90,12 @@ class PhysicalValidity:
             if isinstance(getattr(self, name), dict):
                 setattr(self, name, JointChannel(**getattr(self, name)))
 
+    def limits_exceeded(self) -> list[str]:
+        """Which of Franka's limits the measured motion went past at some physics step: "speed", "torque" (the
+        drive's, gravity compensation aside) and "joint_range" (more than LIMIT_TOLERANCE past a stop)."""
+        return [name for name, channel in (("speed", self.speed), ("torque", self.torque),
+                                           ("joint_range", self.limit)) if channel.over_any > 0]
+
     def merge(self, other: PhysicalValidity) -> None:
         self.num_demos += other.num_demos
         self.num_steps += other.num_steps
