@@ -6,4 +6,5 @@ from __future__ import annotations
 OBJECT_OBS = {
     "stack": (23, {"cubeA": (0, 3), "cubeB": (7, 10)}),
     "square": (20, {"nut": (0, 3), "peg": (10, 13)}),
+    "three_piece_assembly": (30, {"base": (0, 3), "piece_1": (10, 13), "piece_2": (20, 23)}),
 }

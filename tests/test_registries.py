@@ -27,12 +27,12 @@ from mgtorch.registry import Registry
 REPO = Path(__file__).resolve().parents[1]
 # module, registry, the shipped names
 REGISTRIES = {
-    "task": ("mgtorch.envs.registry", "TASKS", ["square", "stack"]),
+    "task": ("mgtorch.envs.registry", "TASKS", ["square", "stack", "three_piece_assembly"]),
     "adaptation method": ("mgtorch.adapt.registry", "ADAPTERS", ["dmp", "replay", "transform"]),
     "policy": ("models.registry", "POLICIES", ["bc", "bc_rnn", "diffusion"]),
     "selection strategy": ("mgtorch.datagen.selection", "SELECTION",
                            ["nearest_neighbor_object", "nearest_neighbor_robot_distance", "random"]),
-    "demonstrator": ("mgtorch.demos.scripted", "SCRIPTS", ["square", "stack"]),
+    "demonstrator": ("mgtorch.demos.scripted", "SCRIPTS", ["square", "stack", "three_piece_assembly"]),
 }
 
 

@@ -1,0 +1,3 @@
+name: three_piece_assembly
+variant: D0
+perturb: none
