@@ -90,6 +90,15 @@ def _carry_over(env: ManipulationEnv, rng: np.random.Generator, body: str, targe
                        CLOSE, speed, tol=0.01)
 
 
+def _release_and_lift(env: ManipulationEnv, rng: np.random.Generator, speed: float) -> Iterator[np.ndarray]:
+    """Open the fingers, then take the hand straight up out of the assembly before moving on: fingers still
+    beside piece 1's ridge would tip it out of the hole on the way to piece 2."""
+    yield from hold(env, OPEN, int(rng.integers(1, 3)))
+    eef = env.eef_pose()
+    yield from move_to(env, eef[:3, 3] + np.array([0, 0, rng.uniform(0.08, 0.1)]), eef[:3, :3], OPEN,
+                       rng.uniform(0.02, 0.025))
+
+
 def three_piece_assembly_script(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np.ndarray]:
     speed = rng.uniform(0.012, 0.02)
     base_top = env.object_pose("base")[2, 3] + BASE_HALF_H
@@ -120,9 +129,7 @@ def three_piece_assembly_script(env: ManipulationEnv, rng: np.random.Generator) 
     for z, n in ((lift_to, 10), (base_top + PIECE_1_HALF_H + 0.008, 14), (z_rest1 - 0.004, 16)):
         yield from servo_piece(env, "piece_1", np.array([base[0], base[1], z]), goal_yaw1, np.pi / 2, n,
                                speed * 0.5)
-    yield from hold(env, OPEN, int(rng.integers(6, 10)))
-    eef = env.eef_pose()
-    yield from move_to(env, eef[:3, 3] + np.array([0, 0, rng.uniform(0.07, 0.1)]), eef[:3, :3], OPEN, speed)
+    yield from _release_and_lift(env, rng, speed)
     yield from pause(env, rng, OPEN)
 
     # --- piece 2: fingers across the knob, the slot turned onto the ridge ------------------------------------
@@ -146,6 +153,4 @@ def three_piece_assembly_script(env: ManipulationEnv, rng: np.random.Generator) 
     # line the slot up over the ridge, lower the walls to just above it, then down over it onto the frame
     for z, n in ((lift_to, 10), (ridge_top + PIECE_2_HALF_H + 0.008, 16), (z_rest2 - 0.004, 24)):
         yield from servo_piece(env, "piece_2", np.array([p1[0], p1[1], z]), goal_yaw2, np.pi, n, speed * 0.5)
-    yield from hold(env, OPEN, int(rng.integers(6, 10)))
-    eef = env.eef_pose()
-    yield from move_to(env, eef[:3, 3] + np.array([0, 0, rng.uniform(0.05, 0.1)]), eef[:3, :3], OPEN, speed)
+    yield from _release_and_lift(env, rng, speed)
