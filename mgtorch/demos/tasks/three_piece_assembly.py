@@ -62,18 +62,21 @@ def _plan_yaws(env: ManipulationEnv, piece_yaw: float, grasp_offset: float, peri
     return first, first + turn
 
 
-def servo_piece(env: ManipulationEnv, body: str, goal: np.ndarray, goal_yaw: float, period: float, steps: int,
-                speed: float, rot_speed: float = 0.04) -> Iterator[np.ndarray]:
+def servo_piece(env: ManipulationEnv, body: str, goal: np.ndarray, goal_yaw: float, period: float, speed: float,
+                tol: float = 0.003, max_steps: int = 40, rot_speed: float = 0.04) -> Iterator[np.ndarray]:
     """Move a grasped piece's measured position to `goal` [3] and its yaw to `goal_yaw` (modulo `period`, the
-    target's symmetry), re-measured every tick; the hand keeps pointing down."""
-    for _ in range(steps):
+    target's symmetry), re-measured every tick, until the piece is within `tol` m of the goal and 1 degree of
+    the yaw (or `max_steps` pass); the hand keeps pointing down."""
+    for _ in range(max_steps):
         T = env.eef_pose()
         err = goal - env.object_pose(body)[:3, 3]
-        norm = np.linalg.norm(err)
-        if norm > speed:
-            err *= speed / norm
         yaw_err = wrap_angle(goal_yaw - _yaw(env, body))
         yaw_err -= period * np.round(yaw_err / period)
+        norm = np.linalg.norm(err)
+        if norm < tol and abs(yaw_err) < np.radians(1.0):
+            return
+        if norm > speed:
+            err *= speed / norm
         yaw_err = float(np.clip(yaw_err, -rot_speed, rot_speed))
         R = rotation_about_z(float(heading(T[:3, :3])) + yaw_err) @ R_DOWN
         yield action_towards(env, T[:3, 3] + err, R, CLOSE)
@@ -126,9 +129,9 @@ def three_piece_assembly_script(env: ManipulationEnv, rng: np.random.Generator) 
     goal_yaw1 = _yaw(env, "piece_1") + wrap_angle(yaw_base - _yaw(env, "piece_1"))
     z_rest1 = TABLE_Z + PIECE_1_HALF_H
     # line the plate up over the hole, bring it down to the rim, then in (the table stops it)
-    for z, n in ((lift_to, 10), (base_top + PIECE_1_HALF_H + 0.008, 14), (z_rest1 - 0.004, 16)):
-        yield from servo_piece(env, "piece_1", np.array([base[0], base[1], z]), goal_yaw1, np.pi / 2, n,
-                               speed * 0.5)
+    for z, tol in ((lift_to, 0.003), (base_top + PIECE_1_HALF_H + 0.008, 0.002), (z_rest1, 0.003)):
+        yield from servo_piece(env, "piece_1", np.array([base[0], base[1], z]), goal_yaw1, np.pi / 2,
+                               speed * 0.5, tol)
     yield from _release_and_lift(env, rng, speed)
     yield from pause(env, rng, OPEN)
 
@@ -151,6 +154,6 @@ def three_piece_assembly_script(env: ManipulationEnv, rng: np.random.Generator) 
     goal_yaw2 = _yaw(env, "piece_1")
     z_rest2 = env.object_pose("base")[2, 3] + BASE_HALF_H + PIECE_2_HALF_H
     # line the slot up over the ridge, lower the walls to just above it, then down over it onto the frame
-    for z, n in ((lift_to, 10), (ridge_top + PIECE_2_HALF_H + 0.008, 16), (z_rest2 - 0.004, 24)):
-        yield from servo_piece(env, "piece_2", np.array([p1[0], p1[1], z]), goal_yaw2, np.pi, n, speed * 0.5)
+    for z, tol in ((lift_to, 0.003), (ridge_top + PIECE_2_HALF_H + 0.008, 0.002), (z_rest2, 0.003)):
+        yield from servo_piece(env, "piece_2", np.array([p1[0], p1[1], z]), goal_yaw2, np.pi, speed * 0.5, tol)
     yield from _release_and_lift(env, rng, speed)
