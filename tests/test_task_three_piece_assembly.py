@@ -116,8 +116,11 @@ def test_success_predicate_at_each_threshold(env: ManipulationEnv) -> None:
     # piece 2's height about base z + 0.08 (it rests at + 0.099: the walls stand on the frame's rims)
     for dz, ok in ((0.0195, True), (0.0205, False), (-0.0195, True), (-0.0205, False)):
         assert _assembled(env, d2=np.array([0.0, 0.0, 0.08 + dz - 0.099])) == ok, dz
-    # piece 2 held up on top of the ridge (not over it) is 0.13 m above the base: no success
-    assert not _assembled(env, d2=np.array([0.0, 0.0, 0.034]))
+    # piece 2 standing on top of the ridge (walls on its top face, 0.102 m above the table) instead of over it
+    ridge_top = TABLE_Z + 0.051 + env.model.geom("piece_1_ridge").pos[2] + env.model.geom("piece_1_ridge").size[2]
+    assert ridge_top == pytest.approx(0.902)
+    assert not _assembled(env, d2=np.array([0.0, 0.0, ridge_top + 0.08 - (TABLE_Z + 0.019 + 0.099)]))
+    assert env.object_pose("piece_2")[2, 3] - env.object_pose("base")[2, 3] == pytest.approx(0.163)
     # piece 2 on the assembly while piece 1 sits beside the base (in x-y): no success
     assert not _assembled(env, d1=np.array([0.15, 0.0, 0.0]))
 

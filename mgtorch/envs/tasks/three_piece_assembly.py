@@ -17,8 +17,8 @@ Subtasks (MimicGen's, offsets 5-10 steps): grasp piece 1 (`grasp_1`, piece_1), i
 grasp piece 2 (`grasp_2`, piece_2), put it on (piece_1). Success (MimicGen's `_check_success`): piece 1 within
 0.02 m of the base's centre in x-y and not grasped (not both finger pads on it), piece 2 within 0.02 m of piece
 1's centre in x-y, its centre within 0.02 m of 0.08 m above the base's centre, and not grasped. Piece 2 resting
-on the assembly has its centre 0.099 m above the base's (its walls stand on the frame's inner rims); held up on
-the ridge, off the slot, it is 0.13 m above, so success requires fitting the slot over the ridge.
+on the assembly has its centre 0.099 m above the base's (its walls stand on the frame's inner rims); standing on
+top of the ridge instead of over it, 0.163 m above, so success requires fitting the slot over the ridge.
 """
 
 from __future__ import annotations
