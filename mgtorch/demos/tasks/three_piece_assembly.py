@@ -93,7 +93,7 @@ def _carry_over(env: ManipulationEnv, rng: np.random.Generator, body: str, targe
                        CLOSE, speed, tol=0.01)
 
 
-def _release_and_lift(env: ManipulationEnv, rng: np.random.Generator, speed: float) -> Iterator[np.ndarray]:
+def _release_and_lift(env: ManipulationEnv, rng: np.random.Generator) -> Iterator[np.ndarray]:
     """Open the fingers, then take the hand straight up out of the assembly before moving on: fingers still
     beside piece 1's ridge would tip it out of the hole on the way to piece 2."""
     yield from hold(env, OPEN, int(rng.integers(1, 3)))
@@ -126,13 +126,12 @@ def three_piece_assembly_script(env: ManipulationEnv, rng: np.random.Generator) 
     yield from pause(env, rng, CLOSE)
     base = env.object_pose("base")[:3, 3]
     yield from _carry_over(env, rng, "piece_1", base[:2], lift_to, put1, speed)
-    goal_yaw1 = _yaw(env, "piece_1") + wrap_angle(yaw_base - _yaw(env, "piece_1"))
     z_rest1 = TABLE_Z + PIECE_1_HALF_H
     # line the plate up over the hole, bring it down to the rim, then in (the table stops it)
     for z, tol in ((lift_to, 0.003), (base_top + PIECE_1_HALF_H + 0.008, 0.002), (z_rest1, 0.003)):
-        yield from servo_piece(env, "piece_1", np.array([base[0], base[1], z]), goal_yaw1, np.pi / 2,
+        yield from servo_piece(env, "piece_1", np.array([base[0], base[1], z]), yaw_base, np.pi / 2,
                                speed * 0.5, tol)
-    yield from _release_and_lift(env, rng, speed)
+    yield from _release_and_lift(env, rng)
     yield from pause(env, rng, OPEN)
 
     # --- piece 2: fingers across the knob, the slot turned onto the ridge ------------------------------------
@@ -156,4 +155,4 @@ def three_piece_assembly_script(env: ManipulationEnv, rng: np.random.Generator) 
     # line the slot up over the ridge, lower the walls to just above it, then down over it onto the frame
     for z, tol in ((lift_to, 0.003), (ridge_top + PIECE_2_HALF_H + 0.008, 0.002), (z_rest2, 0.003)):
         yield from servo_piece(env, "piece_2", np.array([p1[0], p1[1], z]), goal_yaw2, np.pi, speed * 0.5, tol)
-    yield from _release_and_lift(env, rng, speed)
+    yield from _release_and_lift(env, rng)
