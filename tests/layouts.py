@@ -8,4 +8,5 @@ OBJECT_OBS = {
     "stack": (23, {"cubeA": (0, 3), "cubeB": (7, 10)}),
     "square": (20, {"nut": (0, 3), "peg": (10, 13)}),
     "threading": (20, {"needle": (0, 3), "tripod": (10, 13)}),
+    "three_piece_assembly": (30, {"base": (0, 3), "piece_1": (10, 13), "piece_2": (20, 23)}),
 }

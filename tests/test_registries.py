@@ -25,14 +25,22 @@ from mgtorch.errors import UnknownNameError
 from mgtorch.registry import Registry
 
 REPO = Path(__file__).resolve().parents[1]
+SHIPPED_TASKS = [
+    "coffee",
+    "nut_assembly",
+    "square",
+    "stack",
+    "threading",
+    "three_piece_assembly",
+]
 # module, registry, the shipped names
 REGISTRIES = {
-    "task": ("mgtorch.envs.registry", "TASKS", ["coffee", "nut_assembly", "square", "stack", "threading"]),
+    "task": ("mgtorch.envs.registry", "TASKS", SHIPPED_TASKS),
     "adaptation method": ("mgtorch.adapt.registry", "ADAPTERS", ["dmp", "replay", "transform"]),
     "policy": ("models.registry", "POLICIES", ["bc", "bc_rnn", "diffusion"]),
     "selection strategy": ("mgtorch.datagen.selection", "SELECTION",
                            ["nearest_neighbor_object", "nearest_neighbor_robot_distance", "random"]),
-    "demonstrator": ("mgtorch.demos.scripted", "SCRIPTS", ["coffee", "nut_assembly", "square", "stack", "threading"]),
+    "demonstrator": ("mgtorch.demos.scripted", "SCRIPTS", SHIPPED_TASKS),  # every task has one
 }
 
 

@@ -17,6 +17,7 @@ from mgtorch.demos.tasks.nut_assembly import nut_assembly_script
 from mgtorch.demos.tasks.square import square_script
 from mgtorch.demos.tasks.stack import stack_script
 from mgtorch.demos.tasks.threading import threading_script
+from mgtorch.demos.tasks.three_piece_assembly import three_piece_assembly_script
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.registry import Registry
 
@@ -29,6 +30,7 @@ SCRIPTS: Registry[Script] = Registry("demonstrator", {
     "square": square_script,
     "stack": stack_script,
     "threading": threading_script,
+    "three_piece_assembly": three_piece_assembly_script,
 }, unknown="no scripted demonstrator for task {name!r}; available: {choices}")
 register_script = SCRIPTS.register
 get_script = SCRIPTS.lookup

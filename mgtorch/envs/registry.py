@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from mgtorch.envs.task import Task
-from mgtorch.envs.tasks import coffee, nut_assembly, square, stack, threading
+from mgtorch.envs.tasks import coffee, nut_assembly, square, stack, threading, three_piece_assembly
 from mgtorch.errors import UnknownNameError
 from mgtorch.registry import Registry
 
@@ -20,6 +20,7 @@ TASKS: Registry[type[Task]] = Registry(
         square.Square,
         stack.Stack,
         threading.Threading,
+        three_piece_assembly.ThreePieceAssembly,
     )},
     unknown="unknown task {name!r}; registered tasks: {choices}")
 
