@@ -118,6 +118,7 @@ class ManipulationEnv:
         self.perturb_dir = np.zeros(2)
         self._perturb_body = self.task.perturb_object if cfg.perturb == "dynamic" else ""
         self._last_quats: dict[str, np.ndarray] = {}  # see observed_quat
+        self.placed_poses: dict[str, np.ndarray] = {}  # set by reset
         # MuJoCo's warning counters, a view fetched once (attribute access builds a new array each time)
         self._warnings = self.data.warning.number
         # None: mj_step runs a control step's physics steps in one call; a monitor sees them one by one
@@ -140,6 +141,9 @@ class ManipulationEnv:
         angle = self.rng.uniform(0, 2 * np.pi)  # drawn for every mode so perturb does not shift other draws
         self.perturb_dir = np.array([np.cos(angle), np.sin(angle)]) if self._perturb_body else np.zeros(2)
         mujoco.mj_forward(m, d)
+        # where sample_scene put each object, before anything settles: the draws of the task's declared
+        # distribution (Task.placements), which the registry test checks
+        self.placed_poses = {name: self.object_pose(name) for name in self.task.objects}
         p, R = self.controller.eef_pose(d)
         self.controller.set_target(d, p, R)
         self.controller.place_reference(d)

@@ -35,6 +35,18 @@ class SubtaskSpec:
     holds: str | None = None
 
 
+@dataclass(frozen=True)
+class Placement:
+    """One object's reset distribution as the task declares it: x and y uniform in these ranges (m, world frame,
+    about the table centre), yaw uniform in `yaw` (rad, about world z; None: uniform in [0, 2 pi)). A range
+    (v, v) is a fixed value. Rejection against other objects (robosuite's `ensure_valid_placement`) may thin the
+    draws near other objects but never moves one outside its ranges."""
+
+    x: tuple[float, float]
+    y: tuple[float, float]
+    yaw: tuple[float, float] | None = None
+
+
 class Task(ABC):
     """Base class of every task. Subclasses set the class attributes and implement the abstract methods."""
 
@@ -53,6 +65,10 @@ class Task(ABC):
     @abstractmethod
     def sample_scene(self, env: ManipulationEnv, rng: np.random.Generator, variant: str) -> None:
         """Place the task's objects by sampling the variant's reset distribution (writes env.data.qpos)."""
+
+    @abstractmethod
+    def placements(self, variant: str) -> dict[str, Placement]:
+        """The reset distribution `sample_scene` draws from, per object it places (body name -> Placement)."""
 
     @abstractmethod
     def subtask_signals(self, env: ManipulationEnv) -> dict[str, bool]:

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtorch.envs.task import SubtaskSpec, Task
+from mgtorch.envs.task import Placement, SubtaskSpec, Task
 from mgtorch.envs.tasks.stack import place_free_body, pose_obs, sample_clear_of
 
 TABLE_Z = 0.8
@@ -87,6 +87,10 @@ class Coffee(Task):
     perturb_object = "coffee_pod"
     horizon = 400  # MimicGen's evaluation horizon for Coffee
     table_z = TABLE_Z
+
+    def placements(self, variant: str) -> dict[str, Placement]:
+        mx, my, myaw, px, py = RANGES[variant]
+        return {"coffee_machine": Placement(mx, my, myaw), "coffee_pod": Placement(px, py, (0.0, 0.0))}
 
     def sample_scene(self, env, rng: np.random.Generator, variant: str) -> None:
         mx, my, myaw, px, py = RANGES[variant]

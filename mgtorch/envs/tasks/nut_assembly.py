@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtorch.envs.task import SubtaskSpec, Task
+from mgtorch.envs.task import Placement, SubtaskSpec, Task
 from mgtorch.envs.tasks.square import (
     NUT_HALF_HEIGHT,
     NUT_RADIUS,
@@ -69,6 +69,12 @@ class NutAssembly(Task):
     symmetries = {"peg": 4, "round_peg": 8}  # noqa: RUF012
     horizon = 500  # MimicGen's evaluation horizon for NutAssembly
     table_z = TABLE_Z
+
+    def placements(self, variant: str) -> dict[str, Placement]:
+        return {"nut": Placement(*SQUARE_NUT_RANGE), "round_nut": Placement(*ROUND_NUT_RANGE),
+                "peg": Placement((PEG_D0[0], PEG_D0[0]), (PEG_D0[1], PEG_D0[1]), (0.0, 0.0)),
+                "round_peg": Placement((ROUND_PEG_D0[0], ROUND_PEG_D0[0]), (ROUND_PEG_D0[1], ROUND_PEG_D0[1]),
+                                       (0.0, 0.0))}
 
     def sample_scene(self, env, rng: np.random.Generator, variant: str) -> None:
         square = _draw(rng, SQUARE_NUT_RANGE)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtorch.envs.task import SubtaskSpec, Task
+from mgtorch.envs.task import Placement, SubtaskSpec, Task
 from mgtorch.envs.tasks.stack import place_free_body, pose_obs, sample_clear_of
 
 TABLE_Z = 0.82
@@ -72,6 +72,12 @@ class Square(Task):
     symmetries = {"peg": 4}  # noqa: RUF012  (a square peg takes the nut in four orientations; the nut has a handle)
     horizon = 400  # MimicGen's evaluation horizon for Square
     table_z = TABLE_Z
+
+    def placements(self, variant: str) -> dict[str, Placement]:
+        nx, ny, px, py, pyaw = RANGES[variant]
+        if px is None:  # D0: the pegs are fixtures
+            px, py, pyaw = (PEG_D0[0], PEG_D0[0]), (PEG_D0[1], PEG_D0[1]), (0.0, 0.0)
+        return {"nut": Placement(nx, ny), "peg": Placement(px, py, pyaw)}
 
     def sample_scene(self, env, rng: np.random.Generator, variant: str) -> None:
         nx, ny, px, py, pyaw = RANGES[variant]

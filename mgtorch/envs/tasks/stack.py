@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtorch.envs.task import SubtaskSpec, Task
+from mgtorch.envs.task import Placement, SubtaskSpec, Task
 from mgtorch.errors import ConfigError
 from mgtorch.geometry_np import quat_wxyz_to_xyzw
 
@@ -67,6 +67,10 @@ class Stack(Task):
     symmetries = {"cubeA": 4, "cubeB": 4}  # noqa: RUF012
     horizon = 400
     table_z = TABLE_Z
+
+    def placements(self, variant: str) -> dict[str, Placement]:
+        r = RANGES[variant]
+        return {"cubeA": Placement((-r, r), (-r, r)), "cubeB": Placement((-r, r), (-r, r))}
 
     def sample_scene(self, env, rng: np.random.Generator, variant: str) -> None:
         r = RANGES[variant]

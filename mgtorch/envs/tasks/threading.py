@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtorch.envs.task import SubtaskSpec, Task
+from mgtorch.envs.task import Placement, SubtaskSpec, Task
 from mgtorch.envs.tasks.stack import place_free_body, pose_obs, sample_clear_of
 
 TABLE_Z = 0.8
@@ -81,6 +81,10 @@ class Threading(Task):
             ring = np.array([env.model.geom(f"tripod_ring_{i}").id for i in range(NUM_RING_GEOMS)])
             self._ids = (env.model, env.model.geom("needle_shaft").id, ring)
         return self._ids[1], self._ids[2]
+
+    def placements(self, variant: str) -> dict[str, Placement]:
+        (nx, ny, nyaw), (tx, ty, tyaw) = RANGES[variant]
+        return {"needle": Placement(nx, ny, nyaw), "tripod": Placement(tx, ty, tyaw)}
 
     def sample_scene(self, env, rng: np.random.Generator, variant: str) -> None:
         (nx, ny, nyaw), (tx, ty, tyaw) = RANGES[variant]

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mgtorch.envs.task import SubtaskSpec, Task
+from mgtorch.envs.task import Placement, SubtaskSpec, Task
 from mgtorch.envs.tasks.stack import place_free_body, pose_obs, sample_clear_of
 
 TABLE_Z = 0.8
@@ -72,6 +72,12 @@ class ThreePieceAssembly(Task):
     symmetries = {"base": 4, "piece_1": 2, "piece_2": 2}  # noqa: RUF012
     horizon = 500  # MimicGen's evaluation horizon for ThreePieceAssembly
     table_z = TABLE_Z
+
+    def placements(self, variant: str) -> dict[str, Placement]:
+        base_xy, base_yaw, piece_xy, piece_yaw = RANGES[variant]
+        base = base_xy or (0.0, 0.0)
+        return {"base": Placement(base, base, base_yaw), "piece_1": Placement(piece_xy, piece_xy, piece_yaw),
+                "piece_2": Placement(piece_xy, piece_xy, piece_yaw)}
 
     def sample_scene(self, env, rng: np.random.Generator, variant: str) -> None:
         base_xy, base_yaw, piece_xy, piece_yaw = RANGES[variant]
