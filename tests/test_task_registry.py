@@ -77,3 +77,11 @@ def test_the_demonstrator_solves_d0_and_its_demos_replay(task: str, tmp_path: Pa
         np.testing.assert_array_equal(env.get_state(), ep.states[-1])  # the recorded run, step for step
         solved.append(env.act(ep.actions[-1]))
         assert any(solved), f"{task} {name}: its actions replayed from its first state do not solve the task"
+
+
+@pytest.mark.parametrize("task", task_names())
+def test_every_variant_names_mimicgens_published_rate(task: str) -> None:
+    """The reports set MimicGen's rate beside ours: every variant of a MimicGen task has one, in (0, 100]."""
+    t = get_task(task)
+    assert set(t.mimicgen_rates) == set(t.variants)
+    assert all(0 < r <= 100 for r in t.mimicgen_rates.values())

@@ -16,10 +16,12 @@ import math
 from pathlib import Path
 
 from mgtorch import reporting
+from mgtorch.envs.registry import get_task
+from mgtorch.errors import UnknownNameError
 from mgtorch.reporting import differing_fields, find_json, grouped_bars, markdown_table, report_main, write_tables
 
 COLUMNS = ("task", "variant", "adapt", "perturb", "setting", "num_attempts", "num_success", "success_rate",
-           "num_problematic", "subtask_failures", "demos_per_min")
+           "num_problematic", "num_over_limits", "subtask_failures", "demos_per_min", "mimicgen_rate")
 KEY = ("task", "variant", "perturb", "adapt")
 
 
@@ -47,10 +49,22 @@ def _label_settings(rows: list[dict], settings: list[dict[str, str]]) -> None:
         row["setting"] = " ".join(f"{f}={mine.get(f, '-')}" for f in differs[tuple(row[k] for k in KEY)])
 
 
+def _published_rate(row: dict) -> float | str:
+    """MimicGen's rate (%) for the row's task and variant where it published one for this setting (its
+    transform generation in a static scene), else ""."""
+    if row["adapt"] != "transform" or row["perturb"] not in ("none", ""):
+        return ""
+    try:
+        return get_task(str(row["task"])).mimicgen_rates.get(str(row["variant"]), "")
+    except UnknownNameError:  # a run of a task this install does not have
+        return ""
+
+
 def collect(roots: list[Path]) -> list[dict]:
     rows, settings = [], []
     for folder, s in find_json(roots, "stats.json", "run `python generate.py` (or a `-m` sweep) first"):
         row = {k: s.get(k, "") for k in COLUMNS}
+        row["mimicgen_rate"] = _published_rate(row)
         row["subtask_failures"] = ";".join(f"{k}={v}" for k, v in sorted(s.get("subtask_failures", {}).items()))
         row["path"] = str(folder)
         rows.append(row)
@@ -65,10 +79,12 @@ def _series(row: dict) -> str:
 
 def markdown(rows: list[dict]) -> str:
     columns = ("task", "variant", "perturb", "adapt", "setting", "attempts", "successes", "rate (%)",
-               "failures by subtask", "demos/min")
+               "over Franka's limits", "failures by subtask", "demos/min", "MimicGen (%)")
     cells = [(r["task"], r["variant"], r["perturb"], r["adapt"], r["setting"] or "-", r["num_attempts"],
-              r["num_success"], f"{100 * float(r['success_rate']):.1f}", r["subtask_failures"] or "-",
-              f"{float(r['demos_per_min']):.0f}") for r in rows]
+              r["num_success"], f"{100 * float(r['success_rate']):.1f}",
+              r["num_over_limits"] if r["num_over_limits"] != "" else "-", r["subtask_failures"] or "-",
+              f"{float(r['demos_per_min']):.0f}", r["mimicgen_rate"] if r["mimicgen_rate"] != "" else "")
+             for r in rows]
     return markdown_table(columns, cells) + "\n"
 
 

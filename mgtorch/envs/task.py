@@ -61,6 +61,8 @@ class Task(ABC):
     # object -> n: the object looks (and is grasped) the same after turning by 2 pi / n about its own z axis
     # (a cube: 4). Generation then uses, of those n equivalent frames, the one closest to the source's.
     symmetries: dict[str, int] = {}  # noqa: RUF012  (read-only class data)
+    # variant -> MimicGen's published data generation rate (%), for reports to set beside ours (none: {})
+    mimicgen_rates: dict[str, float] = {}  # noqa: RUF012  (read-only class data)
 
     @abstractmethod
     def sample_scene(self, env: ManipulationEnv, rng: np.random.Generator, variant: str) -> None:

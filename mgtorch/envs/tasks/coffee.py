@@ -78,6 +78,7 @@ class Coffee(Task):
     xml_file = Path(__file__).with_name("coffee.xml")
     objects = ("coffee_pod", "coffee_machine")
     variants = ("D0", "D1", "D2")
+    mimicgen_rates = {"D0": 78.2, "D1": 63.5, "D2": 27.7}  # noqa: RUF012  (MimicGen's generation rates, %)
     subtasks = (
         SubtaskSpec("grasp", object_ref="coffee_pod", term_signal="grasp", term_offset_range=(5, 10)),
         # no `holds`: after letting go of the pod the gripper closes again, empty, to push the lid shut, so "the

@@ -54,6 +54,7 @@ class NutAssembly(Task):
     xml_file = Path(__file__).with_name("nut_assembly.xml")
     objects = ("nut", "peg", "round_nut", "round_peg")
     variants = ("D0",)
+    mimicgen_rates = {"D0": 50.0}  # noqa: RUF012  (MimicGen's generation rates, %)
     subtasks = (
         SubtaskSpec("grasp_square_nut", object_ref="nut", term_signal="grasp_square_nut",
                     term_offset_range=(10, 20)),

@@ -64,6 +64,7 @@ class Square(Task):
     xml_file = Path(__file__).with_name("square.xml")
     objects = ("nut", "peg")
     variants = ("D0", "D1", "D2")
+    mimicgen_rates = {"D0": 73.7, "D1": 48.9, "D2": 31.8}  # noqa: RUF012  (MimicGen's generation rates, %)
     subtasks = (
         SubtaskSpec("grasp", object_ref="nut", term_signal="grasp", term_offset_range=(10, 20)),
         SubtaskSpec("insert", object_ref="peg", term_signal=None, holds="nut"),

@@ -59,6 +59,7 @@ class Stack(Task):
     xml_file = Path(__file__).with_name("stack.xml")
     objects = ("cubeA", "cubeB")
     variants = ("D0", "D1")
+    mimicgen_rates = {"D0": 94.3, "D1": 90.0}  # noqa: RUF012  (MimicGen's generation rates, %)
     subtasks = (
         SubtaskSpec("grasp", object_ref="cubeA", term_signal="grasp", term_offset_range=(10, 20)),
         SubtaskSpec("place", object_ref="cubeB", term_signal=None, holds="cubeA"),

@@ -62,6 +62,7 @@ class Threading(Task):
     xml_file = Path(__file__).with_name("threading.xml")
     objects = ("needle", "tripod")
     variants = ("D0", "D1", "D2")
+    mimicgen_rates = {"D0": 51.0, "D1": 39.2, "D2": 21.6}  # noqa: RUF012  (MimicGen's generation rates, %)
     subtasks = (
         SubtaskSpec("grasp", object_ref="needle", term_signal="grasp", term_offset_range=(5, 10)),
         SubtaskSpec("thread", object_ref="tripod", term_signal=None, holds="needle"),

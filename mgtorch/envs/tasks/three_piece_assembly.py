@@ -59,6 +59,7 @@ class ThreePieceAssembly(Task):
     xml_file = Path(__file__).with_name("three_piece_assembly.xml")
     objects = ("base", "piece_1", "piece_2")
     variants = ("D0", "D1", "D2")
+    mimicgen_rates = {"D0": 35.6, "D1": 35.5, "D2": 31.3}  # noqa: RUF012  (MimicGen's generation rates, %)
     subtasks = (
         SubtaskSpec("grasp_1", object_ref="piece_1", term_signal="grasp_1", term_offset_range=(5, 10)),
         SubtaskSpec("insert_1", object_ref="base", term_signal="insert_1", term_offset_range=(5, 10),
