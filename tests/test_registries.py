@@ -27,7 +27,7 @@ from mgtorch.registry import Registry
 REPO = Path(__file__).resolve().parents[1]
 # module, registry, the shipped names
 REGISTRIES = {
-    "task": ("mgtorch.envs.registry", "TASKS", ["square", "stack"]),
+    "task": ("mgtorch.envs.registry", "TASKS", ["square", "stack", "stack_three"]),
     "adaptation method": ("mgtorch.adapt.registry", "ADAPTERS", ["dmp", "replay", "transform"]),
     "policy": ("models.registry", "POLICIES", ["bc", "bc_rnn", "diffusion"]),
     "selection strategy": ("mgtorch.datagen.selection", "SELECTION",

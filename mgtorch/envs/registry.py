@@ -9,12 +9,12 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from mgtorch.envs.task import Task
-from mgtorch.envs.tasks import square, stack
+from mgtorch.envs.tasks import square, stack, stack_three
 from mgtorch.errors import UnknownNameError
 from mgtorch.registry import Registry
 
 TASKS: Registry[type[Task]] = Registry(
-    "task", {task.name: task for task in (square.Square, stack.Stack)},
+    "task", {task.name: task for task in (square.Square, stack.Stack, stack_three.StackThree)},
     unknown="unknown task {name!r}; registered tasks: {choices}")
 
 

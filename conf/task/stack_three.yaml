@@ -1,0 +1,3 @@
+name: stack_three
+variant: D0
+perturb: none
