@@ -32,7 +32,7 @@ REGISTRIES = {
     "policy": ("models.registry", "POLICIES", ["bc", "bc_rnn", "diffusion"]),
     "selection strategy": ("mgtorch.datagen.selection", "SELECTION",
                            ["nearest_neighbor_object", "nearest_neighbor_robot_distance", "random"]),
-    "demonstrator": ("mgtorch.demos.scripted", "SCRIPTS", ["square", "stack"]),
+    "demonstrator": ("mgtorch.demos.scripted", "SCRIPTS", ["square", "stack", "stack_three"]),
 }
 
 

@@ -14,13 +14,15 @@ import numpy as np
 
 from mgtorch.demos.tasks.square import square_script
 from mgtorch.demos.tasks.stack import stack_script
+from mgtorch.demos.tasks.stack_three import stack_three_script
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.registry import Registry
 
 Script = Callable[[ManipulationEnv, np.random.Generator], Iterator[np.ndarray]]
 
 # task name -> its demonstrator
-SCRIPTS: Registry[Script] = Registry("demonstrator", {"square": square_script, "stack": stack_script},
+SCRIPTS: Registry[Script] = Registry("demonstrator", {"square": square_script, "stack": stack_script,
+                                                    "stack_three": stack_three_script},
                                      unknown="no scripted demonstrator for task {name!r}; available: {choices}")
 register_script = SCRIPTS.register
 get_script = SCRIPTS.lookup
