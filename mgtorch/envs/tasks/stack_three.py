@@ -56,6 +56,7 @@ class StackThree(Task):
     )
     perturb_object = "cubeA"
     symmetries = {"cubeA": 4, "cubeB": 4, "cubeC": 4}  # noqa: RUF012
+    mimicgen_rates = {"D0": 71.3, "D1": 68.9}  # noqa: RUF012  (MimicGen's published generation rates, %)
     horizon = 400
     table_z = TABLE_Z
 
