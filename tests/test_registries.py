@@ -30,6 +30,7 @@ SHIPPED_TASKS = [
     "nut_assembly",
     "square",
     "stack",
+    "stack_three",
     "threading",
     "three_piece_assembly",
 ]

@@ -16,6 +16,7 @@ from mgtorch.demos.tasks.coffee import coffee_script
 from mgtorch.demos.tasks.nut_assembly import nut_assembly_script
 from mgtorch.demos.tasks.square import square_script
 from mgtorch.demos.tasks.stack import stack_script
+from mgtorch.demos.tasks.stack_three import stack_three_script
 from mgtorch.demos.tasks.threading import threading_script
 from mgtorch.demos.tasks.three_piece_assembly import three_piece_assembly_script
 from mgtorch.envs.base import ManipulationEnv
@@ -29,6 +30,7 @@ SCRIPTS: Registry[Script] = Registry("demonstrator", {
     "nut_assembly": nut_assembly_script,
     "square": square_script,
     "stack": stack_script,
+    "stack_three": stack_three_script,
     "threading": threading_script,
     "three_piece_assembly": three_piece_assembly_script,
 }, unknown="no scripted demonstrator for task {name!r}; available: {choices}")

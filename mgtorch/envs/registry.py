@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from mgtorch.envs.task import Task
-from mgtorch.envs.tasks import coffee, nut_assembly, square, stack, threading, three_piece_assembly
+from mgtorch.envs.tasks import coffee, nut_assembly, square, stack, stack_three, threading, three_piece_assembly
 from mgtorch.errors import UnknownNameError
 from mgtorch.registry import Registry
 
@@ -19,6 +19,7 @@ TASKS: Registry[type[Task]] = Registry(
         nut_assembly.NutAssembly,
         square.Square,
         stack.Stack,
+        stack_three.StackThree,
         threading.Threading,
         three_piece_assembly.ThreePieceAssembly,
     )},
