@@ -162,12 +162,17 @@ def test_arm_is_not_welded_or_mocap(env: ManipulationEnv) -> None:
         assert m.eq_type[i] != mujoco.mjtEq.mjEQ_WELD, f"equality {i} is a weld"
         if m.eq_type[i] == mujoco.mjtEq.mjEQ_CONNECT:
             assert target not in (m.eq_obj1id[i], m.eq_obj2id[i]), f"equality {i} connects the target body"
-    # the arm joints are driven by the Cartesian site actuators and by plain torque motors for the null-space
-    # term (gain 1, no bias: no joint position servos)
+    # the arm joints are driven by the Cartesian site actuators, by plain torque motors for the null-space
+    # term (gain 1, no bias: no joint position servos) and by the speed guard's dampers (a bias in the joint's
+    # speed only: no position term either)
     arm_joints = {m.joint(f"joint{i}").id for i in range(1, 8)}
+    guard = set(env.controller.guard_acts.ravel().tolist())
     for act in range(m.nu):
         if m.actuator_trntype[act] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[act, 0] in arm_joints:
             name = m.actuator(act).name
+            if act in guard:
+                assert m.actuator_gainprm[act, 0] == 0.0 and m.actuator_biasprm[act, 1] == 0.0, f"{name} is a servo"
+                continue
             assert act in env.controller.null_acts, f"actuator {name} drives an arm joint"
             assert m.actuator_gainprm[act, 0] == 1.0 and not m.actuator_biasprm[act].any(), f"{name} is a servo"
     assert all(m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_SITE for a in env.controller.arm_acts)

@@ -27,6 +27,32 @@ reference) moves towards it at no more than `max_ref_speed` (m/s) and `max_ref_r
 rotation of 0.5 rad in one 50 ms step (a saturated action) spins the wrist at up to 1.8x joint 7's 2.61 rad/s.
 Targets within the limit (nearly every step of a demonstration) are applied at once, exactly as before.
 
+Joint speed guard (`speed_guard`, on by default). Franka's control stack aborts a motion whose joint speeds pass
+the datasheet's limits (2.175 rad/s joints 1-4, 2.61 rad/s joints 5-7, `JOINT_SPEED_LIMITS`), so the law itself has
+to stay within them; the Cartesian rate limit above does not: 1.7 m/s of the hand is more than joint 1 can turn
+within 0.78 m of its axis, and the law's catch-up after a far target overshoots the reference's speed (a 0.42 m
+jump drove the elbow to 2.3x its limit). Each arm joint therefore gets a dead-band damper, evaluated by MuJoCo from
+the measured speed at every physics step:
+
+    tau_guard = -k (qdot - v0) for qdot > v0,   -k (qdot + v0) for qdot < -v0,   0 in between,
+
+with v0 = `speed_guard_onset` (0.8) times the joint's limit and k such that the guard's torque reaches
+`speed_guard_gain` (2) times the joint's torque limit at the speed limit: enough to overrule the rest of the law on
+that joint, whose total the joint's torque clamp holds to one torque limit. Two joint actuators per joint build it
+(`speed_guard_pos_j*`, `speed_guard_neg_j*` in panda.xml: an affine speed bias clipped to one sign by its
+forcerange), so it costs no Python per physics step and, as joint actuators, counts against the joint's
+`actuatorfrcrange` with everything else: the torque limits still hold. Below the onset its torque is zero and
+MuJoCo's implicit integrator leaves out its slope (it skips an actuator clipped at its force range), so motion
+that stays under 80% of every limit is the same bit for bit as without it; past the onset joints peak at about
+0.81-0.88 of their limits (tests/test_speed_guard.py).
+Why a torque on the measured speed and not a scaling of the task-space command by the joint speeds it would need:
+most of the excess is the law's own overshoot while it catches up, which a prediction from the reference's motion
+does not see. Measured on 24 target jumps from the home posture (0.3 m sideways, optionally 0.3 m out, 0.6 rad of
+tilt, 2.5 rad about the hand's axis; 30 control steps each): scaling each reference chunk so that J^+ of its
+motion stays under 80% of the limits still took 11 of them past a limit (the elbow, up to 1.06x); with the
+guard none passes 0.88x. Its price is lag while it binds: on a 0.42 m jump the hand gets within 1 cm of the
+target 4 control steps later (21 instead of 17).
+
 Actions (robosuite OSC_POSE convention, delta mode): a[0:3] in [-1, 1] scaled by `max_dpos` metres, a[3:6] in
 [-1, 1] scaled by `max_drot` radians (axis-angle, world frame), applied to the *measured* end-effector pose:
     p* = p + a[:3] * max_dpos,   R* = exp(a[3:6] * max_drot) R.
@@ -65,6 +91,12 @@ class ControllerConfig:
     max_ref_speed: float = 1.7  # m/s
     max_ref_rot_speed: float = 2.0  # rad/s
     ref_substeps: int = 5  # physics steps between reference updates while the limit binds (100 Hz at 500 Hz)
+    # joint speed guard (see the module docstring): a dead-band damper on each arm joint from speed_guard_onset
+    # times Franka's joint speed limit, whose torque reaches speed_guard_gain times the joint's torque limit at the
+    # speed limit, so the guard can overrule the rest of the law's torque on the joint
+    speed_guard: bool = True
+    speed_guard_onset: float = 0.8  # fraction of the speed limit
+    speed_guard_gain: float = 2.0  # guard torque at the speed limit, in units of the joint's torque limit
 
     def __post_init__(self) -> None:
         for name in ("kp_pos", "kd_pos", "kp_rot", "kd_rot", "max_force", "max_torque", "max_dpos", "max_drot",
@@ -73,6 +105,10 @@ class ControllerConfig:
                 raise ConfigError(f"controller.{name} must be > 0, got {getattr(self, name)}")
         if self.kp_null < 0:
             raise ConfigError(f"controller.kp_null must be >= 0, got {self.kp_null}")
+        if not 0 < self.speed_guard_onset < 1:
+            raise ConfigError(f"controller.speed_guard_onset must be in (0, 1), got {self.speed_guard_onset}")
+        if not self.speed_guard_gain > 0:
+            raise ConfigError(f"controller.speed_guard_gain must be > 0, got {self.speed_guard_gain}")
         if self.ref_substeps < 1:
             raise ConfigError(f"controller.ref_substeps must be >= 1, got {self.ref_substeps}")
         if not 0 < self.gripper_open <= 0.04:
@@ -91,6 +127,9 @@ def _norm(v: np.ndarray) -> float:
 
 ARM_ACTUATORS = ("osc_x", "osc_y", "osc_z", "osc_rx", "osc_ry", "osc_rz")
 NULL_ACTUATORS = tuple(f"null_j{i}" for i in range(1, 8))
+GUARD_ACTUATORS = tuple((f"speed_guard_pos_j{i}", f"speed_guard_neg_j{i}") for i in range(1, 8))
+# Franka Emika Panda datasheet, joints 1-7 (the torque limits are the model's actuatorfrcrange)
+JOINT_SPEED_LIMITS = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)  # rad/s
 
 
 class OSCController:
@@ -106,6 +145,7 @@ class OSCController:
         self.gripper_act = model.actuator("gripper").id
         self.arm_acts = np.array([model.actuator(n).id for n in ARM_ACTUATORS])
         self.null_acts = np.array([model.actuator(n).id for n in NULL_ACTUATORS])
+        self.guard_acts = np.array([[model.actuator(n).id for n in pair] for pair in GUARD_ACTUATORS])  # [7, 2]
         # A joint's coordinates (qpos) and its velocities (qvel, Jacobian columns) are indexed apart: a free joint
         # has 7 of the first and 6 of the second, so the two differ for every joint after one.
         joint_ids = np.array([model.joint(name).id for name in arm_joints])
@@ -120,7 +160,7 @@ class OSCController:
         self.apply_gains()
 
     def apply_gains(self) -> None:
-        """Write the configured gains into the model's Cartesian actuators."""
+        """Write the configured gains into the model's Cartesian actuators and the speed guard's dampers."""
         c, m = self.cfg, self.model
         for k, act in enumerate(self.arm_acts):
             kp, kd, lim = (c.kp_pos, c.kd_pos, c.max_force) if k < 3 else (c.kp_rot, c.kd_rot, c.max_torque)
@@ -128,6 +168,19 @@ class OSCController:
             m.actuator_biasprm[act, :3] = (0.0, -kp, -kd)
             m.actuator_forcerange[act] = (-lim, lim)
             m.actuator_forcelimited[act] = 1
+        torque_limits = m.jnt_actfrcrange[m.dof_jntid[self.dof_ids], 1]
+        for (pos, neg), v_max, tau_max in zip(self.guard_acts, JOINT_SPEED_LIMITS, torque_limits, strict=True):
+            v0 = c.speed_guard_onset * v_max
+            k = c.speed_guard_gain * tau_max / (v_max - v0) if c.speed_guard else 0.0
+            # pos resists qdot > v0: -k (qdot - v0), clipped to <= 0; neg resists qdot < -v0, clipped to >= 0.
+            # The clip bounds only the sign: the joint's actuatorfrcrange bounds the total torque.
+            big = 10.0 * tau_max
+            m.actuator_gainprm[[pos, neg], 0] = 0.0
+            m.actuator_biasprm[pos, :3] = (k * v0, 0.0, -k)
+            m.actuator_biasprm[neg, :3] = (-k * v0, 0.0, -k)
+            m.actuator_forcerange[pos] = (-big, 0.0)
+            m.actuator_forcerange[neg] = (0.0, big)
+            m.actuator_forcelimited[[pos, neg]] = 1
 
     # --- target handling -------------------------------------------------------------------------------------
     def eef_pose(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:

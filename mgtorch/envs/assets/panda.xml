@@ -148,6 +148,39 @@
     <motor name="null_j5" joint="joint5"/>
     <motor name="null_j6" joint="joint6"/>
     <motor name="null_j7" joint="joint7"/>
+    <!-- joint speed guard: a dead-band damper per arm joint, tau = -k (qdot - v0) above +v0 and -k (qdot + v0)
+         below -v0, zero in between. Each side is an affine bias clipped to one sign by its forcerange, so MuJoCo
+         evaluates it from the measured speed at every physics step, and, as a joint actuator, it counts against the
+         joint's actuatorfrcrange with everything else. Onset v0 and slope k are overwritten at load time by
+         OSCController (zero here: no force, as with the guard off). -->
+    <general name="speed_guard_pos_j1" joint="joint1" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_neg_j1" joint="joint1" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_pos_j2" joint="joint2" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_neg_j2" joint="joint2" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_pos_j3" joint="joint3" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_neg_j3" joint="joint3" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_pos_j4" joint="joint4" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_neg_j4" joint="joint4" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_pos_j5" joint="joint5" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_neg_j5" joint="joint5" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_pos_j6" joint="joint6" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_neg_j6" joint="joint6" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_pos_j7" joint="joint7" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
+    <general name="speed_guard_neg_j7" joint="joint7" gainprm="0" biastype="affine" biasprm="0 0 0"
+             forcelimited="false"/>
     <!-- gripper: ctrl is the commanded opening of each finger in metres (0 closed .. 0.04 open);
          force limited like the Franka Hand (70 N continuous) -->
     <general name="gripper" tendon="finger_split" ctrlrange="0 0.04" ctrllimited="true" forcerange="-70 70"
