@@ -7,19 +7,10 @@ import mujoco
 import numpy as np
 
 from mgtorch.envs.base import ManipulationEnv, make_env
+from tests.layouts import place_body
 
 TABLE_Z = 0.8  # Stack's table top; Square's is 0.82 (env.task.table_z)
 
-
-def _place(env: ManipulationEnv, body: str, pos: np.ndarray, yaw: float = 0.0) -> None:
-    """Write a free body's pose (rotation about world z) and zero its velocity."""
-    m, d = env.model, env.data
-    j = m.body(body).jntadr[0]
-    assert m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
-    a, v = m.jnt_qposadr[j], m.jnt_dofadr[j]
-    d.qpos[a:a + 3] = pos
-    d.qpos[a + 3:a + 7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
-    d.qvel[v:v + 6] = 0.0
 
 
 def _stack_scene(env: ManipulationEnv, offset_a: np.ndarray, yaw_a: float = 0.3) -> bool:
@@ -27,8 +18,8 @@ def _stack_scene(env: ManipulationEnv, offset_a: np.ndarray, yaw_a: float = 0.3)
     env.reset(seed=0)
     half_a, half_b = 0.02, 0.025
     pb = np.array([0.12, 0.12, TABLE_Z + half_b])
-    _place(env, "cubeB", pb, 0.0)
-    _place(env, "cubeA", pb + offset_a + [0, 0, half_a + half_b - 1e-4], yaw_a)
+    place_body(env, "cubeB", pb, 0.0)
+    place_body(env, "cubeA", pb + offset_a + [0, 0, half_a + half_b - 1e-4], yaw_a)
     mujoco.mj_forward(env.model, env.data)
     assert np.linalg.norm(env.eef_pose()[:3, 3] - pb) > 0.15, "the gripper should be away from the cubes"
     return env.is_success()
@@ -52,8 +43,8 @@ def test_stack_success_needs_the_gripper_to_let_go() -> None:
     env = make_env("stack")
     env.reset(seed=0)
     pb = np.array([0.12, 0.12, TABLE_Z + 0.025])
-    _place(env, "cubeB", pb)
-    _place(env, "cubeA", pb + [0, 0, 0.045 - 1e-4])
+    place_body(env, "cubeB", pb)
+    place_body(env, "cubeA", pb + [0, 0, 0.045 - 1e-4])
     mujoco.mj_forward(env.model, env.data)
     assert env.is_success()
     # bring the hand down over cube A with the fingers across it and close them on it
@@ -73,7 +64,7 @@ def _square_scene(env: ManipulationEnv, nut: np.ndarray, peg_xy: np.ndarray | No
     """Nut (and optionally the peg) placed by hand; success evaluated after mj_forward."""
     if peg_xy is not None:
         env.data.mocap_pos[env.model.body("peg").mocapid[0]][:2] = peg_xy
-    _place(env, "nut", nut)
+    place_body(env, "nut", nut)
     mujoco.mj_forward(env.model, env.data)
     return env.is_success()
 

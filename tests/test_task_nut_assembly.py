@@ -19,6 +19,7 @@ from mgtorch.demos.record import RecordStats, record_source_demos, run_actions
 from mgtorch.demos.scripted import get_script
 from mgtorch.envs.base import ManipulationEnv, make_env
 from mgtorch.envs.config import TaskConfig
+from tests.layouts import place_body
 
 TABLE_Z = 0.82
 PEGS = {"peg": (0.23, 0.10), "round_peg": (0.23, -0.10)}
@@ -32,16 +33,6 @@ NUM_SOURCES = 3
 def env() -> ManipulationEnv:
     return make_env("nut_assembly", "D0")
 
-
-def _place(env: ManipulationEnv, body: str, pos: np.ndarray, yaw: float = 0.0) -> None:
-    """Write a free body's pose (rotation about world z) and zero its velocity."""
-    m, d = env.model, env.data
-    j = m.body(body).jntadr[0]
-    assert m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
-    a, v = m.jnt_qposadr[j], m.jnt_dofadr[j]
-    d.qpos[a:a + 3] = pos
-    d.qpos[a + 3:a + 7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
-    d.qvel[v:v + 6] = 0.0
 
 
 def _peg(env: ManipulationEnv, peg: str) -> np.ndarray:
@@ -91,7 +82,7 @@ def test_a_nut_goes_down_its_peg_only_when_lined_up(env: ManipulationEnv, nut: s
     for offset, goes_down in ((0.0, True), (0.02, False)):
         env.reset(seed=0)
         peg = _peg(env, NUT_PEG[nut])
-        _place(env, nut, np.array([peg[0] + offset, peg[1], 0.975]), np.pi)
+        place_body(env, nut, np.array([peg[0] + offset, peg[1], 0.975]), np.pi)
         mujoco.mj_forward(env.model, env.data)
         T = env.eef_pose()
         for _ in range(40):  # 2 s, the hand still far away
@@ -107,7 +98,7 @@ def test_a_nut_goes_down_its_peg_only_when_lined_up(env: ManipulationEnv, nut: s
 # --- success predicate and signals on hand-built states -------------------------------------------------------
 def _scene(env: ManipulationEnv, nuts: dict[str, np.ndarray]) -> bool:
     for nut, pos in nuts.items():
-        _place(env, nut, pos)
+        place_body(env, nut, pos)
     mujoco.mj_forward(env.model, env.data)
     return env.is_success()
 
