@@ -1,7 +1,8 @@
-"""Generation throughput: successful demos per minute on Stack D0, and the pipeline's share of raw physics.
+"""Generation throughput: successful demos per minute on a task's D0 (Stack by default), and the pipeline's share
+of raw physics.
 
-    .venv/bin/python bench/generate.py [--num-demos 300] [--workers 1 2] [--num-source-demos 10] [--repeats 2]
-                                       [--sections workers share]
+    .venv/bin/python bench/generate.py [--task stack] [--num-demos 300] [--workers 1 2] [--num-source-demos 10]
+                                       [--repeats 2] [--sections workers share]
 
 One source file is recorded once (scripted demonstrator, D0) and every run then does the same job
 (`run_generation`, transform adapter, default DatagenConfig, low-dim observations, seed 0) into a fresh out
@@ -16,7 +17,7 @@ the pool starts) is printed beside it, and so is its `pool_start_s` (the forkser
 once: a fixed cost of about a second that short runs feel), with the rate it would give without it.
 
 share: one worker, physical validity off and on. The raw-physics ceiling per core is the demos/min a pipeline
-would reach if it cost nothing but MuJoCo's physics: raw mj_step/s of the resting Stack scene in this process
+would reach if it cost nothing but MuJoCo's physics: raw mj_step/s of the task's resting scene in this process
 (measured right before and after the run, averaged) divided by the physics steps a kept demo needs (every
 attempt's control steps x n_substeps plus each reset's settling steps, over the kept demos: the success rate is
 included). The share is the pipeline's demos/min over that ceiling. Physics in an attempt (contacts, a grasped
@@ -49,9 +50,9 @@ from mgtorch.envs.base import STATE_SPEC, ManipulationEnv
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _physics_rate(steps: int, clock=time.perf_counter) -> float:
-    """Raw mj_step/s of the Stack scene in this process (no controller, no pipeline), timed by `clock`."""
-    env = ManipulationEnv(task="stack", variant="D0")
+def _physics_rate(steps: int, clock=time.perf_counter, task: str = "stack") -> float:
+    """Raw mj_step/s of the task's resting D0 scene in this process (no controller, no pipeline), timed by `clock`."""
+    env = ManipulationEnv(task=task, variant="D0")
     env.reset(seed=0)
     t0 = clock()
     for _ in range(steps):
@@ -59,10 +60,10 @@ def _physics_rate(steps: int, clock=time.perf_counter) -> float:
     return steps / (clock() - t0)
 
 
-def _demo_state_rate(path: Path, num_demos: int, clock=time.process_time) -> float:
+def _demo_state_rate(path: Path, num_demos: int, clock=time.process_time, task: str = "stack") -> float:
     """Raw mj_step/s from the stored states of the first `num_demos` demos of a file: n_substeps steps from each
     control step's start state (with the controller's last command in it), on a fresh MjData, timed by `clock`."""
-    env = ManipulationEnv(task="stack", variant="D0")
+    env = ManipulationEnv(task=task, variant="D0")
     m, d, n = env.model, mujoco.MjData(env.model), env.n_substeps
     elapsed, steps = 0.0, 0
     for name in list_demos(path)[:num_demos]:
@@ -76,18 +77,18 @@ def _demo_state_rate(path: Path, num_demos: int, clock=time.process_time) -> flo
     return steps / elapsed
 
 
-def physics_ceiling(workers: int, steps: int = 100_000) -> float:
+def physics_ceiling(workers: int, steps: int = 100_000, task: str = "stack") -> float:
     """How much faster `workers` processes step raw physics than one, on this host right now: the most any
     pipeline can scale by. (A VM's vCPUs are not always independent: this has read from 1.5x to 2.0x here.)"""
-    one = _physics_rate(steps)
+    one = _physics_rate(steps, task=task)
     with mp.get_context("fork").Pool(workers) as pool:  # fork is safe here: this process has run no torch op
-        many = sum(pool.map(_physics_rate, [steps] * workers))
+        many = sum(pool.starmap(_physics_rate, [(steps, time.perf_counter, task)] * workers))
     return many / one
 
 
 def _config(args: argparse.Namespace, source: Path, out: Path, workers: int, validity: bool = True
             ) -> GenerateConfig:
-    return GenerateConfig(task=TaskConfig(name="stack", variant="D0"), source=str(source), out=str(out),
+    return GenerateConfig(task=TaskConfig(name=args.task, variant="D0"), source=str(source), out=str(out),
                           num_demos=args.num_demos, workers=workers, seed=args.seed, progress=False,
                           physical_validity=validity)
 
@@ -100,7 +101,7 @@ def workers_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
     rows: dict[int, dict] = {}
     ceilings = []
     for rnd in range(args.repeats):  # interleaved rounds, so a slow spell of the host hits every count alike
-        ceilings.append(physics_ceiling(max(args.workers)))
+        ceilings.append(physics_ceiling(max(args.workers), task=args.task))
         for w in args.workers:
             t0 = time.perf_counter()
             stats = run_generation(_config(args, source, tmp / f"workers{w}_round{rnd}", w))
@@ -127,21 +128,24 @@ def workers_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
           f"{rows[top]['demos_per_min'] / base['demos_per_min'] / ceiling:.0%} of the best ceiling")
     same = len({(r["num_success"], r["num_attempts"]) for r in rows.values()}) == 1
     summary = ", ".join(f"{w}w {r['demos_per_min']:.0f} demos/min" for w, r in rows.items())
-    print(f"summary: Stack D0 generation {summary}; success rate {base['success_rate']:.1%} over "
+    print(f"summary: {args.task} D0 generation {summary}; success rate {base['success_rate']:.1%} over "
           f"{base['num_attempts']} attempts; runs {'identical' if same else 'DIFFER'} in work done; "
           f"pool start-up included")
 
 
 def one_run(spec: dict) -> dict:
     """One 1-worker generation run in this process between two raw-physics measurements (`--one-run SPEC`)."""
-    rates = [_physics_rate(spec["physics_steps"] // 2), _physics_rate(spec["physics_steps"] // 2, time.process_time)]
-    cfg = GenerateConfig(task=TaskConfig(name="stack", variant="D0"), source=spec["source"], out=spec["out"],
+    task = spec.get("task", "stack")
+    rates = [_physics_rate(spec["physics_steps"] // 2, task=task),
+             _physics_rate(spec["physics_steps"] // 2, time.process_time, task)]
+    cfg = GenerateConfig(task=TaskConfig(name=task, variant="D0"), source=spec["source"], out=spec["out"],
                          num_demos=spec["num_demos"], workers=1, seed=spec["seed"], progress=False,
                          physical_validity=spec["validity"])
     t0, c0 = time.perf_counter(), time.process_time()
     stats = run_generation(cfg)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0  # one process: its CPU time is the job's
-    rates += [_physics_rate(spec["physics_steps"] // 2), _physics_rate(spec["physics_steps"] // 2, time.process_time)]
+    rates += [_physics_rate(spec["physics_steps"] // 2, task=task),
+              _physics_rate(spec["physics_steps"] // 2, time.process_time, task)]
     keys = ("num_success", "num_attempts", "success_rate", "num_control_steps")
     return {"wall": wall, "cpu": cpu, "rate": max(rates[0::2]), "rate_cpu": max(rates[1::2]),
             **{k: stats.get(k) for k in keys}}
@@ -160,7 +164,7 @@ def _run_in(code: Path, spec: dict) -> dict:
 def share_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
     from mgtorch.envs.base import SETTLE_STEPS  # this checkout's
 
-    n_substeps = ManipulationEnv(task="stack", variant="D0").n_substeps
+    n_substeps = ManipulationEnv(task=args.task, variant="D0").n_substeps
     codes = {"this": REPO} | ({"baseline": args.baseline.resolve()} if args.baseline else {})
     header = (f"{'code':>8} {'validity':>8} {'demos':>5} {'attempts':>8} {'wall s':>7} {'cpu s':>6} "
               f"{'demos/min':>9} {'mj_step/s':>9} {'cpu':>7}")
@@ -173,7 +177,8 @@ def share_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
             for code, path in codes.items():
                 out = tmp / f"share_{code}_validity{int(validity)}_round{rnd}"
                 r = _run_in(path, {"source": str(source), "out": str(out), "num_demos": args.num_demos,
-                                   "seed": args.seed, "validity": validity, "physics_steps": args.physics_steps})
+                                   "seed": args.seed, "validity": validity, "physics_steps": args.physics_steps,
+                                   "task": args.task})
                 r["out"] = out
                 rates.append(r["rate"])
                 rates_cpu.append(r["rate_cpu"])
@@ -191,7 +196,8 @@ def share_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
     n = rows["this", False]["num_success"]
     per_demo = physics / n
     ceiling, ceiling_cpu = max(rates) * 60 / per_demo, max(rates_cpu) * 60 / per_demo  # demos/min of physics alone
-    state_rate = _demo_state_rate(rows["this", False]["out"] / "demo.hdf5", args.state_demos)  # CPU time
+    # CPU time
+    state_rate = _demo_state_rate(rows["this", False]["out"] / "demo.hdf5", args.state_demos, task=args.task)
     print(f"\nphysics steps per kept demo {per_demo:.0f} (all attempts' control steps x {n_substeps} + "
           f"{SETTLE_STEPS} per reset; success rate {rows['this', False]['success_rate']:.1%}); fastest raw mj_step/s "
           f"of the resting scene {max(rates):.0f} (CPU time {max(rates_cpu):.0f}): ceiling {ceiling:.0f} demos/min "
@@ -211,12 +217,13 @@ def share_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
               f"CPU {on['cpu'] / off['cpu']:.2f}x")
     summary = "; ".join(f"{code} {shares[code, False][0]:.1%} off / {shares[code, True][0]:.1%} on (CPU time "
                         f"{shares[code, False][1]:.1%} / {shares[code, True][1]:.1%})" for code in codes)
-    print(f"summary: Stack D0, 1 worker, fastest of {args.repeats} rounds, share of the raw-physics ceiling per core "
-          f"(validity off / on): {summary}; runs {'identical' if len(work) == 1 else 'DIFFER'} in work done")
+    print(f"summary: {args.task} D0, 1 worker, fastest of {args.repeats} rounds, share of the raw-physics ceiling "
+          f"per core (validity off / on): {summary}; runs {'identical' if len(work) == 1 else 'DIFFER'} in work done")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="stack", help="a registered task; its D0 is generated")
     parser.add_argument("--num-demos", type=int, default=300, help="successful demos per run")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="worker counts to compare")
     parser.add_argument("--num-source-demos", type=int, default=10)
@@ -233,12 +240,12 @@ def main() -> None:
         print(json.dumps(one_run(json.loads(args.one_run))))
         return
 
-    print(f"bench/generate.py: Stack D0, transform, {args.num_demos} demos per run, workers {args.workers}, "
+    print(f"bench/generate.py: {args.task} D0, transform, {args.num_demos} demos per run, workers {args.workers}, "
           f"{os.cpu_count()} CPUs, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
     with tempfile.TemporaryDirectory(prefix="mgtorch-bench-") as tmp:
-        source = Path(tmp) / "source_stack_D0.hdf5"
+        source = Path(tmp) / f"source_{args.task}_D0.hdf5"
         t0 = time.perf_counter()
-        rec = record_source_demos("stack", "D0", args.num_source_demos, source, seed=args.seed, progress=False)
+        rec = record_source_demos(args.task, "D0", args.num_source_demos, source, seed=args.seed, progress=False)
         print(f"recorded {rec.num_demos} source demos in {rec.num_attempts} attempts "
               f"({time.perf_counter() - t0:.1f} s)")
         for section in args.sections:
