@@ -31,7 +31,6 @@ __all__ = [
     "make_pose",
     "matrix_to_axis_angle",
     "matrix_to_quat",
-    "matrix_to_rot6d",
     "pose_compose",
     "pose_from_frame",
     "pose_from_pos_quat",
@@ -46,7 +45,6 @@ __all__ = [
     "quat_to_matrix",
     "quat_wxyz_to_xyzw",
     "quat_xyzw_to_wxyz",
-    "rot6d_to_matrix",
     "rotation_about_z",
     "rotation_angle",
     "rotation_angle_quat",
@@ -288,24 +286,6 @@ def heading(R: Tensor) -> Tensor:
 
 
 # ------------------------------------------------------------------------------------------- poses
-
-
-def matrix_to_rot6d(R: Tensor) -> Tensor:
-    """The continuous 6-D rotation representation (Zhou et al., 2019): ``[..., 6]``, the first two columns of
-    ``R [..., 3, 3]`` (column 0, then column 1), as Diffusion Policy's absolute-pose actions use it."""
-    return torch.cat([R[..., :, 0], R[..., :, 1]], dim=-1)
-
-
-def rot6d_to_matrix(d6: Tensor) -> Tensor:
-    """Rotations ``[..., 3, 3]`` from 6-D vectors ``[..., 6]`` by Gram-Schmidt: column 0 is the first half
-    normalised, column 1 the second half made orthogonal to it and normalised, column 2 their cross product.
-    Any pair of non-parallel vectors maps to a proper rotation (a network's output need not be orthonormal);
-    ``rot6d_to_matrix(matrix_to_rot6d(R)) == R`` for rotations."""
-    a, b = d6[..., :3], d6[..., 3:6]
-    x = a / a.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(d6.dtype).tiny)
-    b = b - (x * b).sum(-1, keepdim=True) * x
-    y = b / b.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(d6.dtype).tiny)
-    return torch.stack([x, y, torch.linalg.cross(x, y)], dim=-1)
 
 
 def make_pose(pos: Tensor, rot: Tensor) -> Tensor:

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from mgtorch import geometry as g
+from mgtorch import rotation6d as r6
 
 DTYPES = [torch.float32, torch.float64]
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
@@ -372,14 +373,14 @@ def test_gradients_finite_at_identity_and_zero() -> None:
 
 def test_rot6d_round_trip_and_gram_schmidt() -> None:
     R = rand_rot(200)
-    d6 = g.matrix_to_rot6d(R)
+    d6 = r6.matrix_to_rot6d(R)
     assert d6.shape == (200, 6)
     assert torch.equal(d6[:, :3], R[:, :, 0]) and torch.equal(d6[:, 3:], R[:, :, 1])
-    assert torch.allclose(g.rot6d_to_matrix(d6), R, atol=1e-12)
+    assert torch.allclose(r6.rot6d_to_matrix(d6), R, atol=1e-12)
     # any non-parallel pair maps to a proper rotation whose first column is along the first vector and whose
     # second column lies in the plane of the two (Zhou et al.'s Gram-Schmidt map)
     raw = torch.randn(200, 6, generator=_gen(3), dtype=torch.float64) * 3.0
-    M = g.rot6d_to_matrix(raw)
+    M = r6.rot6d_to_matrix(raw)
     assert torch.allclose(M.transpose(-1, -2) @ M, torch.eye(3, dtype=torch.float64).expand(200, 3, 3), atol=1e-12)
     assert torch.allclose(torch.linalg.det(M), torch.ones(200, dtype=torch.float64), atol=1e-12)
     a, b = raw[:, :3], raw[:, 3:]
@@ -387,5 +388,5 @@ def test_rot6d_round_trip_and_gram_schmidt() -> None:
     normal = torch.linalg.cross(a, b)
     assert (M[:, :, 1] * normal).sum(-1).abs().max() < 1e-9 * normal.norm(dim=-1).max()
     assert bool(((M[:, :, 1] * b).sum(-1) > 0).all())
-    assert torch.allclose(g.rot6d_to_matrix(2.5 * raw), M, atol=1e-12)  # scale-free
-    assert torch.autograd.gradcheck(g.rot6d_to_matrix, (raw[:4].clone().requires_grad_(),))
+    assert torch.allclose(r6.rot6d_to_matrix(2.5 * raw), M, atol=1e-12)  # scale-free
+    assert torch.autograd.gradcheck(r6.rot6d_to_matrix, (raw[:4].clone().requires_grad_(),))

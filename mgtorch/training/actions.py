@@ -4,7 +4,7 @@
   offsets from the *measured* end-effector pose, scaled to [-1, 1], and the gripper (mgtorch/envs/controller.py).
 - ``absolute`` (10-D): the controller target pose itself, as Diffusion Policy trains on robomimic's "abs" actions:
   target position [3] (world, metres), target rotation in the 6-D representation [6] (first two columns of the
-  matrix, :func:`mgtorch.geometry.matrix_to_rot6d`), gripper [1]. The targets are each step's
+  matrix, :func:`mgtorch.rotation6d.matrix_to_rot6d`), gripper [1]. The targets are each step's
   ``datagen_info/target_pose`` (the target the executed delta action produced, noise included), so replaying them
   reproduces the recorded episode. A rollout turns a predicted target back into the delta action that reaches
   it from the measured pose, clipped to the controller's per-step range as the recorded actions were.
@@ -24,7 +24,7 @@ import torch
 
 from mgtorch.data.robomimic_io import check_finite
 from mgtorch.errors import ConfigError, DatasetError
-from mgtorch.geometry import matrix_to_rot6d, rot6d_to_matrix
+from mgtorch.rotation6d import matrix_to_rot6d, rot6d_to_matrix
 from models.base import ACTION_SPACES
 
 if TYPE_CHECKING:
