@@ -60,6 +60,17 @@ def _lock_owner(fd: int) -> str:
     return f" (pid {text})" if text.isdigit() else ""
 
 
+def _in_use(out: Path, fd: int, what: str) -> ConfigError:
+    return ConfigError(f"{out} is in use by another process{_lock_owner(fd)} running a {what} there; wait for it "
+                       f"to finish or choose another out=")
+
+
+def _sign(fd: int) -> None:
+    """Write this process's pid into a lock file it now holds, for the refusal messages of later runs."""
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+
+
 @contextmanager
 def claim_run_dir(out: Path, what: str) -> Iterator[Path]:
     """Create ``out`` if needed and hold it for this process until the block ends.
@@ -68,8 +79,7 @@ def claim_run_dir(out: Path, what: str) -> Iterator[Path]:
     is a file, cannot be created or written, or another process holds it; nothing in ``out`` is touched then.
     """
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"out={out} is a file, not a folder; choose another out= for the {what} run")
+    check_run_dir(out, what)
     try:
         out.mkdir(parents=True, exist_ok=True)
         fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
@@ -83,11 +93,9 @@ def claim_run_dir(out: Path, what: str) -> Iterator[Path]:
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise ConfigError(f"{out} is in use by another process{_lock_owner(fd)} running a {what} there; wait "
-                              f"for it to finish or choose another out=") from None
-        os.ftruncate(fd, 0)  # ours now: name this process for the refusal messages of later runs
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        except BlockingIOError:  # claimed between check_run_dir and here
+            raise _in_use(out, fd, what) from None
+        _sign(fd)
         yield out
     finally:
         os.close(fd)  # releases the lock; the file stays (deleting it would let two runs lock different files)
@@ -113,8 +121,7 @@ def check_run_dir(out: Path, what: str) -> None:
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)  # fails while a run holds it exclusively
         except BlockingIOError:
-            raise ConfigError(f"{out} is in use by another process{_lock_owner(fd)} running a {what} there; wait "
-                              f"for it to finish or choose another out=") from None
+            raise _in_use(out, fd, what) from None
         finally:
             os.close(fd)
 
@@ -133,8 +140,7 @@ def recording_lock(path: Path) -> Iterator[None]:
         except BlockingIOError:
             print(f"[mgtorch] another process{_lock_owner(fd)} is recording {path}; waiting for it", flush=True)
             fcntl.flock(fd, fcntl.LOCK_EX)
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        _sign(fd)
         yield
     finally:
         os.close(fd)
