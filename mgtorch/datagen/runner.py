@@ -39,7 +39,8 @@ from mgtorch.datagen.ray_launcher import RayPool
 from mgtorch.datagen.selection import get_selection
 from mgtorch.datagen.source import SourceDemo, load_source_demos
 from mgtorch.datagen.task_kind import task_kind
-from mgtorch.datagen.validity import ValidityProbe, measure_demo
+from mgtorch.datagen.validity import measure_demo
+from mgtorch.datagen.validity_rollout import make_probe
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.mujoco_log import LOG_NAME, mujoco_warnings_to, route_mujoco_warnings
@@ -94,7 +95,7 @@ def _init_worker(cfg: GenerateConfig, source: str | list[SourceDemo], mujoco_log
     kind = task_kind(cfg.task.name)
     sources = _load_sources(cfg, source, env.task) if isinstance(source, str) else source  # Ray: demos given
     _W.update(cfg=cfg, env=env, sources=sources, adapter=adapter_from_config(cfg.adapt),
-              probe=ValidityProbe(env) if cfg.physical_validity else None, renderer=renderer,
+              probe=make_probe(env) if cfg.physical_validity else None, renderer=renderer,
               generate=kind.generate_attempt)
 
 

@@ -235,6 +235,12 @@ class ValidityProbe:
         self.over += over.sum(axis=1)
         self.over_any += over.any(axis=2).sum(axis=1)
         out.num_steps += K
+        self._account_contacts(K)
+        self.k = 0
+
+    def _account_contacts(self, K: int) -> None:
+        """Account the contacts of the K buffered steps: penetration, robot-table contacts and their forces."""
+        out = self.out
         valid = np.arange(self.width) < self.ncon[:K, None]  # [K, width]
         depth = np.where(valid, -self.dist[:K], 0.0)
         k, i = np.unravel_index(np.argmax(depth), depth.shape)  # the earliest of the deepest
@@ -247,7 +253,6 @@ class ValidityProbe:
             out.robot_table_penetration_max = max(out.robot_table_penetration_max,
                                                   -float(self.dist[k][pairs[k]].min()))
             out.robot_table_contact_steps += 1
-        self.k = 0
 
     def _table_force(self, k: int, pairs: np.ndarray) -> float:
         """N, the normal force summed over buffered step k's robot-table contacts (`pairs` [width])."""
@@ -282,8 +287,10 @@ def measure_demo(env: ManipulationEnv, initial_state: np.ndarray, actions: np.nd
         raise DatasetError(f"{name}: states {np.shape(states)} and actions {np.shape(actions)} do not fit task "
                            f"{env.task.name!r} (states [T, {env.state_size}] and T actions): it was recorded with "
                            "another version of the model; regenerate it with this version to measure it")
+    from mgtorch.datagen.validity_rollout import make_probe  # it builds on this module
+
     env.reset_to(initial_state, perturb_dir)
-    probe = ValidityProbe(env)
+    probe = make_probe(env)
     env.monitor = probe  # the env's own control step, with the physics stepped one step at a time
     try:
         for t, action in enumerate(np.asarray(actions, dtype=np.float64)):

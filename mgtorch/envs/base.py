@@ -20,6 +20,7 @@ import numpy as np
 
 from mgtorch.envs.controller import ControllerConfig, OSCController
 from mgtorch.envs.registry import get_task
+from mgtorch.envs.sensors import compile_with_sensors
 from mgtorch.envs.task import Task
 from mgtorch.errors import ConfigError, SimulationError, UnknownNameError
 from mgtorch.geometry_np import make_pose, quat_hemisphere, quat_to_matrix, quat_wxyz_to_xyzw
@@ -29,6 +30,8 @@ from mgtorch.render.cameras import CameraRenderer, check_cameras, image_size
 CONTROL_HZ = 20
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
 FINGER_JOINTS = ("finger_joint1", "finger_joint2")
+ROBOT_ROOT = "link0"  # the robot's base body: its subtree is the robot
+TABLE_GEOM = "table"
 # robosuite's Panda init_qpos: gripper above the table centre, pointing down
 Q_HOME = np.array([0.0, np.pi / 16, 0.0, -np.pi / 2 - np.pi / 3, 0.0, np.pi - 0.2, np.pi / 4])
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -100,7 +103,8 @@ class ManipulationEnv:
         self.cfg = cfg
         self.task: Task = get_task(cfg.task, cfg.variant)
         self.variant = cfg.variant
-        self.model = mujoco.MjModel.from_xml_path(str(self.task.xml_file))
+        # sensors only read the simulation: the physics is that of the MJCF file (mgtorch/envs/sensors.py)
+        self.model = compile_with_sensors(str(self.task.xml_file), ARM_JOINTS, ROBOT_ROOT, TABLE_GEOM)
         self.data = mujoco.MjData(self.model)
         m = self.model
         physics_hz = round(1.0 / m.opt.timestep)
