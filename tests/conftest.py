@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from mgtorch.demos.bimanual import record_bimanual_sources
 from mgtorch.demos.record import record_source_demos
 from tests.sources import recorded_source
 
@@ -28,3 +29,11 @@ def stack_source(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def square_source(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The small Square D0 source file of tests/sources.py."""
     return recorded_source(tmp_path_factory, "square")
+
+
+@pytest.fixture(scope="package")
+def tray_source(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Six scripted two-arm lift tray D0 source demos (seed 0)."""
+    path = tmp_path_factory.mktemp("bimanual") / "tray.hdf5"
+    record_bimanual_sources("two_arm_lift_tray", "D0", 6, path, progress=False)
+    return path

@@ -27,13 +27,6 @@ from mgtorch.envs.config import TaskConfig
 from mgtorch.errors import ConfigError, DatasetError
 
 
-@pytest.fixture(scope="module")
-def tray_source(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("bimanual") / "tray.hdf5"
-    record_bimanual_sources("two_arm_lift_tray", "D0", 6, path, progress=False)
-    return path
-
-
 class LoggingAdapter(Adapter):
     """The transform adapter, keeping each call's inputs (the object frames that define the transform)."""
 
@@ -162,7 +155,7 @@ def test_generated_demos_replay_to_success_from_the_file(tray_source: Path, tmp_
                          source=str(tray_source), num_demos=2, max_attempts=8, out=str(tmp_path / "out"),
                          progress=False)
     stats = run_generation(cfg)
-    assert stats["num_success"] == 2 and stats["physical_validity"] is None
+    assert stats["num_success"] == 2 and stats["physical_validity"]["num_demos"] == 2
     env = BimanualEnv(task="two_arm_lift_tray")
     with h5py.File(tmp_path / "out" / "demo.hdf5", "r") as f:
         for name in f["data"]:

@@ -9,7 +9,7 @@ import pytest
 
 from mgtorch.demos.bimanual import run_two_arm
 from mgtorch.demos.bimanual_scripts import TWO_ARM_SCRIPTS
-from mgtorch.envs.base import ARM_JOINTS, ManipulationEnv
+from mgtorch.envs.base import ARM_JOINTS, FINGER_JOINTS, ManipulationEnv
 from mgtorch.envs.bimanual.env import BimanualEnv
 from mgtorch.envs.bimanual.registry import BIMANUAL_TASKS, get_bimanual_task
 from mgtorch.envs.bimanual.scene import ARM_PREFIXES, BASE_OFFSETS_Y
@@ -32,6 +32,27 @@ def test_both_arms_carry_franka_torque_limits_and_the_speed_guard(env: BimanualE
         assert m.jnt_actfrclimited[ids].all() and m.jnt_actgravcomp[ids].all()
         guard = [m.actuator(f"{prefix}speed_guard_pos_j{i}").id for i in range(1, 8)]
         assert (m.actuator_biasprm[guard, 2] < 0).all()  # the damper's slope, written by each arm's controller
+
+
+def test_each_arms_joints_and_actuators_are_the_single_arm_models(env: BimanualEnv) -> None:
+    """Joint by joint, both arms carry the single-arm scene's torque limits (actuatorfrcrange, limited, with
+    gravity compensation counted in them), ranges, damping and armature; actuator by actuator, its control and force
+    ranges, gains and biases (the speed guard's as each controller wrote them)."""
+    single = ManipulationEnv(task="stack")
+    s, m = single.model, env.model
+    assert m.nu == 2 * s.nu and s.nu > 7  # every actuator is one arm's: Cartesian law, gripper, speed guard
+    for prefix in ARM_PREFIXES:
+        for j in ARM_JOINTS + FINGER_JOINTS:
+            a, b = s.joint(j), m.joint(prefix + j)
+            for field in ("jnt_actfrcrange", "jnt_actfrclimited", "jnt_actgravcomp", "jnt_range", "jnt_limited"):
+                assert np.array_equal(getattr(s, field)[a.id], getattr(m, field)[b.id]), (prefix + j, field)
+            assert s.dof_damping[a.dofadr[0]] == m.dof_damping[b.dofadr[0]]
+            assert s.dof_armature[a.dofadr[0]] == m.dof_armature[b.dofadr[0]]
+        for i in range(s.nu):
+            k = m.actuator(prefix + s.actuator(i).name).id
+            for field in ("actuator_ctrlrange", "actuator_forcerange", "actuator_forcelimited", "actuator_gainprm",
+                          "actuator_biasprm", "actuator_gear"):
+                assert np.array_equal(getattr(s, field)[i], getattr(m, field)[k]), (s.actuator(i).name, field)
 
 
 def test_each_arm_is_the_single_arm_panda_placed_side_by_side(env: BimanualEnv) -> None:
@@ -134,17 +155,3 @@ def test_a_two_arm_files_env_args_rebuild_the_two_arm_env(env: BimanualEnv) -> N
     assert isinstance(rebuilt, BimanualEnv) and (rebuilt.model.nq, rebuilt.model.nu) == (env.model.nq, env.model.nu)
     rebuilt.set_state(env.get_state())
     np.testing.assert_array_equal(rebuilt.get_state(), env.get_state())
-
-
-def test_the_validity_tool_says_it_does_not_measure_two_arm_files(env: BimanualEnv, tmp_path, capsys) -> None:
-    import json
-
-    import h5py
-
-    from mgtorch.datagen.validity import main
-
-    path = tmp_path / "two_arm.hdf5"
-    with h5py.File(path, "w") as f:
-        f.create_group("data").attrs["env_args"] = json.dumps(env.env_args())
-    assert main([str(path)]) == 2
-    assert "a two-arm file; physical validity is measured for single-arm tasks only" in capsys.readouterr().err

@@ -310,11 +310,12 @@ def test_a_success_past_frankas_limits_is_not_kept(demo_file: Path, tmp_path: Pa
     speed does exceed the lowered limits (so the rejection decided on the real measurement). The table-force limit
     set below zero rejects every success the same way (that a real press passes 100 N is tested above)."""
     import mgtorch.datagen.validity as validity
+    import mgtorch.datagen.validity_record as validity_record
 
     if limit == "speed":
         monkeypatch.setattr(validity, "SPEED_LIMITS", tuple(0.05 * v for v in SPEED_LIMITS))  # what the probe reads
-    else:
-        monkeypatch.setattr(validity, "TABLE_FORCE_LIMIT", -1.0)
+    else:  # what the record's limits_exceeded reads
+        monkeypatch.setattr(validity_record, "TABLE_FORCE_LIMIT", -1.0)
     runs = {}
     threads = torch.get_num_threads()
     try:

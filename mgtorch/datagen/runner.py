@@ -10,9 +10,9 @@ Physical validity (`physical_validity=true`): every attempt is measured at every
 `ValidityProbe` on the worker's environment, mgtorch/datagen/validity.py) and the numbers of the kept ones are
 counted; progress.json holds the sums and maxima of the demos counted so far, and a resumed run measures from the
 file (re-simulating) any kept demo they do not cover. With `reject_over_limits=true` (the default) a success whose
-arm went past Franka's speed, torque or range limits at any physics step, or pressed into the table with more than
-100 N, is not kept (Franka's reflexes would have stopped the real arm): kept demos hold within the limits, and
-stats.json counts the rejected ones by limit.
+arm (either arm of a two-arm task) went past Franka's speed, torque or range limits at any physics step, or pressed
+into the table with more than 100 N, is not kept (Franka's reflexes would have stopped the real arm): kept demos
+hold within the limits, and stats.json counts the rejected ones by limit (two arms: by arm and limit).
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import signal
 import sys
 import time
 from collections import deque
-from dataclasses import replace
 from multiprocessing import forkserver
 from pathlib import Path
 
@@ -161,10 +160,6 @@ def run_generation(cfg: GenerateConfig, config_yaml: str | None = None) -> dict:
         start_forkserver()  # its torch import overlaps the checks and file set-up below
     route_mujoco_warnings(None)  # not MUJOCO_LOG.TXT in the working directory (while recording sources, say)
     kind = task_kind(cfg.task.name)
-    if cfg.physical_validity and not kind.measures_validity:
-        print(f"[mgtorch] physical_validity: not measured for {kind.name} tasks (mgtorch/datagen/validity.py "
-              f"measures one arm)")
-        cfg = replace(cfg, physical_validity=False)
     task = kind.get_task(cfg.task.name, cfg.task.variant)
     adapter_from_config(cfg.adapt)  # fail early on an unknown method or strategy, before anything is written
     if not cfg.source:

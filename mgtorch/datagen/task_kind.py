@@ -20,7 +20,6 @@ class TaskKind:
     generate_attempt: Callable[..., Any]  # (env, sources, adapter, datagen cfg, rng, record) -> AttemptResult
     record_sources: Callable[..., Any]  # record_source_demos' signature
     check_demonstrator: Callable[[str, str], object]  # (task, style): the task's demonstrator, else an error
-    measures_validity: bool  # mgtorch/datagen/validity.py measures this kind's robot
 
 
 def task_kind(name: str) -> TaskKind:
@@ -40,7 +39,7 @@ def _single_arm() -> TaskKind:
     from mgtorch.envs.registry import get_task
 
     return TaskKind("single-arm", get_task, ManipulationEnv, load_source_demos, generate_attempt,
-                    record_source_demos, demonstrator, True)
+                    record_source_demos, demonstrator)
 
 
 def _two_arm() -> TaskKind:
@@ -63,4 +62,4 @@ def _two_arm() -> TaskKind:
                                        success_hold_steps)
 
     return TaskKind("two-arm", get_bimanual_task, BimanualEnv, load_bimanual_sources, generate_bimanual_attempt,
-                    record, check, False)
+                    record, check)
