@@ -4,6 +4,9 @@ of raw physics.
     .venv/bin/python bench/generate.py [--task stack] [--num-demos 300] [--workers 1 2] [--num-source-demos 10]
                                        [--repeats 2] [--sections workers share]
 
+Any task generation runs, single-arm or two-arm (`--task two_arm_lift_tray`: its two-arm demonstrator records the
+sources, and the raw physics below is the two-arm scene's).
+
 One source file is recorded once (scripted demonstrator, D0) and every run then does the same job
 (`run_generation`, transform adapter, default DatagenConfig, low-dim observations, seed 0) into a fresh out
 folder. Because attempt a always uses the streams of (seed, a), every run writes the same demos, so the runs do
@@ -44,15 +47,27 @@ import mujoco
 from mgtorch.data.robomimic_io import list_demos, read_episode
 from mgtorch.datagen.config import GenerateConfig, TaskConfig
 from mgtorch.datagen.runner import run_generation
-from mgtorch.demos.record import record_source_demos
 from mgtorch.envs.base import STATE_SPEC, ManipulationEnv
 
 REPO = Path(__file__).resolve().parents[1]
 
 
+def _env(task: str) -> ManipulationEnv:
+    """The task's D0 environment: the two-arm scene (BimanualEnv) for a two-arm task."""
+    try:
+        from mgtorch.envs.bimanual.registry import is_bimanual
+    except ImportError:  # a baseline checkout from before the two-arm tasks
+        return ManipulationEnv(task=task, variant="D0")
+    if not is_bimanual(task):
+        return ManipulationEnv(task=task, variant="D0")
+    from mgtorch.envs.bimanual.env import BimanualEnv
+
+    return BimanualEnv(task=task, variant="D0")
+
+
 def _physics_rate(steps: int, clock=time.perf_counter, task: str = "stack") -> float:
     """Raw mj_step/s of the task's resting D0 scene in this process (no controller, no pipeline), timed by `clock`."""
-    env = ManipulationEnv(task=task, variant="D0")
+    env = _env(task)
     env.reset(seed=0)
     t0 = clock()
     for _ in range(steps):
@@ -63,7 +78,7 @@ def _physics_rate(steps: int, clock=time.perf_counter, task: str = "stack") -> f
 def _demo_state_rate(path: Path, num_demos: int, clock=time.process_time, task: str = "stack") -> float:
     """Raw mj_step/s from the stored states of the first `num_demos` demos of a file: n_substeps steps from each
     control step's start state (with the controller's last command in it), on a fresh MjData, timed by `clock`."""
-    env = ManipulationEnv(task=task, variant="D0")
+    env = _env(task)
     m, d, n = env.model, mujoco.MjData(env.model), env.n_substeps
     elapsed, steps = 0.0, 0
     for name in list_demos(path)[:num_demos]:
@@ -164,7 +179,7 @@ def _run_in(code: Path, spec: dict) -> dict:
 def share_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
     from mgtorch.envs.base import SETTLE_STEPS  # this checkout's
 
-    n_substeps = ManipulationEnv(task=args.task, variant="D0").n_substeps
+    n_substeps = _env(args.task).n_substeps
     codes = {"this": REPO} | ({"baseline": args.baseline.resolve()} if args.baseline else {})
     header = (f"{'code':>8} {'validity':>8} {'demos':>5} {'attempts':>8} {'wall s':>7} {'cpu s':>6} "
               f"{'demos/min':>9} {'mj_step/s':>9} {'cpu':>7}")
@@ -239,13 +254,21 @@ def main() -> None:
     if args.one_run:
         print(json.dumps(one_run(json.loads(args.one_run))))
         return
+    from mgtorch.datagen.task_kind import task_kind  # this checkout's (the runs in --baseline do not need it)
+    from mgtorch.errors import MGTorchError
+
+    try:
+        task_kind(args.task).get_task(args.task, "D0")
+    except MGTorchError as e:
+        parser.error(str(e))
 
     print(f"bench/generate.py: {args.task} D0, transform, {args.num_demos} demos per run, workers {args.workers}, "
           f"{os.cpu_count()} CPUs, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
     with tempfile.TemporaryDirectory(prefix="mgtorch-bench-") as tmp:
         source = Path(tmp) / f"source_{args.task}_D0.hdf5"
         t0 = time.perf_counter()
-        rec = record_source_demos(args.task, "D0", args.num_source_demos, source, seed=args.seed, progress=False)
+        rec = task_kind(args.task).record_sources(args.task, "D0", args.num_source_demos, source, seed=args.seed,
+                                                  progress=False)
         print(f"recorded {rec.num_demos} source demos in {rec.num_attempts} attempts "
               f"({time.perf_counter() - t0:.1f} s)")
         for section in args.sections:
