@@ -19,8 +19,9 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from mgtorch.datagen.validity import STATE_SPEC, PhysicalValidity, ValidityProbe
-from mgtorch.envs.base import ARM_JOINTS, ManipulationEnv
+from mgtorch.datagen.validity import ValidityProbe
+from mgtorch.datagen.validity_record import PhysicalValidity
+from mgtorch.envs.base import ARM_JOINTS, STATE_SPEC, ManipulationEnv
 from mgtorch.envs.sensors import sensor_columns
 
 FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -43,8 +44,9 @@ class RolloutValidityProbe(ValidityProbe):
     @staticmethod
     def supports(env: ManipulationEnv) -> bool:
         m = env.model
-        joints = [m.joint(j).id for j in ARM_JOINTS]
-        return sensor_columns(m, ARM_JOINTS) is not None and not (m.jnt_actgravcomp[joints] == 0).any()
+        if sensor_columns(m, ARM_JOINTS) is None:  # a model built without them (the two-arm scene's)
+            return False
+        return not (m.jnt_actgravcomp[[m.joint(j).id for j in ARM_JOINTS]] == 0).any()
 
     def __init__(self, env: ManipulationEnv) -> None:
         super().__init__(env)
@@ -124,8 +126,13 @@ class RolloutValidityProbe(ValidityProbe):
                 if self.robot_table[g1, g2]:
                     mujoco.mj_contactForce(self.model, d, i, self._force)
                     total += self._force[0]  # normal component, in the contact frame
+            depth = -float(self.contact_table[k, 1])
+            rec = out.arms[self.arm_names[0]]  # the one arm's record, as the whole scene's
+            rec.table_force_max = max(rec.table_force_max, total)
+            rec.table_penetration_max = max(rec.table_penetration_max, depth)
+            rec.table_contact_steps += 1
             out.robot_table_force_max = max(out.robot_table_force_max, total)
-            out.robot_table_penetration_max = max(out.robot_table_penetration_max, -float(self.contact_table[k, 1]))
+            out.robot_table_penetration_max = max(out.robot_table_penetration_max, depth)
             out.robot_table_contact_steps += 1
 
     def reset(self) -> None:
