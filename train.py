@@ -17,7 +17,8 @@ from omegaconf import DictConfig
 from mgtorch.cli import register_schema, run_cli, to_typed
 from mgtorch.envs.config import TaskConfig
 from mgtorch.runs import json_text
-from mgtorch.training.trainer import DataConfig, PolicySelect, TrainConfig, evaluate_checkpoint, train
+from mgtorch.training.checkpoint_eval import evaluate_checkpoint
+from mgtorch.training.trainer import DataConfig, PolicySelect, TrainConfig, train
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)
 register_schema(TaskConfig, PolicySelect, DataConfig)

@@ -114,6 +114,9 @@ class PolicyConfig:
     obs_norm: str = "mean_std"
     action_norm: str = "min_max"
     action_space: str = "delta"  # delta | absolute (controller target poses; mgtorch/training/actions.py)
+    # the low-dim observation keys read, concatenated in this order; (): the task's (Task.obs_keys), which the
+    # trainer writes here before training, so a checkpoint names the keys it reads
+    obs_keys: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         check_float(self, "lr", 0.0, 1.0, low_open=True)
@@ -127,6 +130,10 @@ class PolicyConfig:
         check_choice(self, "obs_norm", NORM_MODES)
         check_choice(self, "action_norm", ACTION_NORM_MODES)
         check_choice(self, "action_space", ACTION_SPACES)
+        keys = tuple(self.obs_keys) if not isinstance(self.obs_keys, str) else (None,)
+        if not all(isinstance(k, str) and k for k in keys) or len(set(keys)) != len(keys):
+            _fail(self, "obs_keys", "must be a list of distinct observation key names")
+        self.obs_keys = keys
         if self.action_space == "absolute" and self.action_norm == "identity":
             _fail(self, "action_norm", "must be min_max with action_space=absolute (target positions and rotations "
                                        "are not in [-1, 1])")

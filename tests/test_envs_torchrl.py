@@ -12,6 +12,8 @@ from torchrl.envs import ParallelEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
 
 from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.bimanual.env import BimanualEnv
+from mgtorch.envs.bimanual.registry import BIMANUAL_TASKS
 from mgtorch.envs.registry import TASKS, get_task
 from mgtorch.envs.torchrl import make_torchrl_env
 from mgtorch.errors import ConfigError, UnknownNameError
@@ -82,6 +84,33 @@ def test_rollout_equals_manipulation_env_bit_for_bit() -> None:
     td32 = env32.reset()
     for key in OBS_KEYS:
         np.testing.assert_array_equal(td32[key].numpy(), ref[0]["obs"][key].astype(np.float32))
+
+
+@pytest.mark.parametrize("task", BIMANUAL_TASKS.names())
+def test_a_two_arm_task_is_bimanual_env_behind_the_specs(task: str) -> None:
+    """A two-arm task's TorchRL env checks against torchrl's specs with both arms' observation keys and a 14-D
+    action, and steps as its BimanualEnv does, bit for bit."""
+    env = make_torchrl_env(task, "D0", obs_dtype=torch.float64)
+    assert isinstance(env.env, BimanualEnv) and env.action_spec.shape == (14,)
+    check_env_specs(env, seed=0)
+    two_arm = {k.replace("robot0_", f"robot{a}_") for k in OBS_KEYS for a in (0, 1)}
+    assert set(env.observation_spec.keys()) == {*two_arm, "success"}
+    actions = torch.cat([_actions(8, seed=2), _actions(8, seed=3)], dim=1)  # each arm its own walk
+    ref = BimanualEnv(task=task)
+    ref.reset(seed=5)
+    env.set_seed(5)
+    td = env.reset()
+    for a in actions:
+        td["action"] = a
+        td = env.step(td)["next"]
+        obs = ref.step(a.double().numpy())[0]
+        for key in two_arm:
+            np.testing.assert_array_equal(td[key].numpy(), obs[key], err_msg=key)
+    start = BimanualEnv(task=task)
+    start.reset(seed=5)
+    for arm in (0, 1):  # both arms moved
+        assert np.linalg.norm(ref.eef_pose(arm)[:3, 3] - start.eef_pose(arm)[:3, 3]) > 0.01
+    env.close()
 
 
 def test_set_seed_gives_manipulation_env_resets_in_sequence() -> None:

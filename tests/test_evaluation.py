@@ -24,6 +24,7 @@ class _Replay(torch.nn.Module):
     def __init__(self, actions: list[np.ndarray], batch: int, obs_dim: int, action_space: str = "delta") -> None:
         super().__init__()
         self.actions, self.batch, self.obs_dim, self.resets, self.seen = actions, batch, obs_dim, -1, []
+        self.action_dim = actions[0].shape[1]
         self.cfg = SimpleNamespace(action_space=action_space)
 
     def reset(self) -> None:

@@ -14,8 +14,9 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from mgtorch.errors import ConfigError, DatasetError
+from mgtorch.training.checkpoint_eval import evaluate_checkpoint
 from mgtorch.training.image_dataset import ImageSequenceDataset, policy_dataset, with_image_size
-from mgtorch.training.trainer import PolicySelect, TrainConfig, evaluate_checkpoint, train
+from mgtorch.training.trainer import PolicySelect, TrainConfig, train
 from models.checkpoint import load_policy, save_policy
 from models.image_policies import BCRNNImageConfig, DiffusionImageConfig
 from models.optim import make_optimizer

@@ -14,9 +14,10 @@ import torch
 
 from mgtorch.envs.base import ManipulationEnv
 from mgtorch.errors import ConfigError, DatasetError
+from mgtorch.training.checkpoint_eval import evaluate_checkpoint
 from mgtorch.training.evaluation import EVAL_SCENE_SEED
 from mgtorch.training.precision import resolve_precision
-from mgtorch.training.trainer import PolicySelect, TrainConfig, evaluate_checkpoint, train
+from mgtorch.training.trainer import PolicySelect, TrainConfig, train
 
 
 def small(data: Path, out: Path, **kwargs: object) -> TrainConfig:

@@ -131,7 +131,7 @@ def test_cli_trains_and_evaluates(demo_file: Path, tmp_path: Path) -> None:
 
 def test_checkpoint_task_takes_the_recorded_task_unless_the_command_line_sets_it() -> None:
     from mgtorch.envs.config import TaskConfig
-    from mgtorch.training.trainer import checkpoint_task
+    from mgtorch.training.checkpoint_eval import checkpoint_task
 
     cfg = TrainConfig(task=TaskConfig(name="stack", variant="D2", perturb="none"))
     meta = {"extra": {"task": {"name": "square", "variant": "D1", "perturb": "dynamic"}}}
@@ -142,7 +142,7 @@ def test_checkpoint_task_takes_the_recorded_task_unless_the_command_line_sets_it
 
 
 def test_checkpoint_horizon_takes_the_recorded_horizon_unless_the_command_line_sets_it() -> None:
-    from mgtorch.training.trainer import checkpoint_horizon
+    from mgtorch.training.checkpoint_eval import checkpoint_horizon
 
     cfg = TrainConfig(eval_horizon=50)
     assert checkpoint_horizon(cfg, {"extra": {"eval_horizon": 120}}) == 120

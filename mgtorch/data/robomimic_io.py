@@ -12,6 +12,7 @@ from mgtorch.data.robomimic_reader import (
     list_demos,
     open_for_reading,
     read_dataset,
+    read_env_args,
     read_episode,
     read_masks,
     validate_dataset,
@@ -19,4 +20,5 @@ from mgtorch.data.robomimic_reader import (
 from mgtorch.data.robomimic_writer import DatasetWriter, write_dataset
 
 __all__ = ["DatasetWriter", "Episode", "PathLike", "check_finite", "first_nonfinite_step", "list_demos",
-           "open_for_reading", "read_dataset", "read_episode", "read_masks", "validate_dataset", "write_dataset"]
+           "open_for_reading", "read_dataset", "read_env_args", "read_episode", "read_masks", "validate_dataset",
+           "write_dataset"]

@@ -165,6 +165,12 @@ def read_dataset(path: PathLike, obs_keys: Collection[str] | None = None, next_o
         return episodes, _load_env_args(data, path), attrs
 
 
+def read_env_args(path: PathLike) -> dict[str, Any]:
+    """The file's ``env_args`` record (the environment its demos were recorded in), without reading the demos."""
+    with open_for_reading(path) as f:
+        return _load_env_args(_data_group(f, path), path)
+
+
 def list_demos(path: PathLike) -> list[str]:
     """Demo names in numeric order (demo_2 before demo_10)."""
     with open_for_reading(path) as f:

@@ -35,6 +35,10 @@ class SubtaskSpec:
     holds: str | None = None
 
 
+# the low-dim observation keys a policy reads by default (robomimic's low-dim set; each task may declare its own)
+LOW_DIM_OBS_KEYS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")
+
+
 @dataclass(frozen=True)
 class Placement:
     """One object's reset distribution as the task declares it: x and y uniform in these ranges (m, world frame,
@@ -58,6 +62,7 @@ class Task(ABC):
     variants: tuple[str, ...] = ("D0",)
     subtasks: tuple[SubtaskSpec, ...] = ()
     horizon: int = 400  # control steps per episode for rollouts
+    obs_keys: tuple[str, ...] = LOW_DIM_OBS_KEYS  # what a low-dim policy reads by default, in this order
     table_z: float = 0.8  # height of the table top (m): robosuite's 0.80, or 0.82 in its pegs arena
     perturb_object: str = ""  # the object `perturb=dynamic` moves (the first subtask's reference object)
     # object -> n: the object looks (and is grasped) the same after turning by 2 pi / n about its own z axis

@@ -1,16 +1,18 @@
-"""A TorchRL environment over any registered task: `ManipulationEnv` behind torchrl's `EnvBase`.
+"""A TorchRL environment over any registered task: `ManipulationEnv` (a two-arm task's `BimanualEnv`) behind
+torchrl's `EnvBase`.
 
     env = make_torchrl_env("stack", "D0")
     env.set_seed(0)                       # the next reset is ManipulationEnv.reset(seed=0), then 1, 2, ...
     rollout = env.rollout(400, policy)    # a TensorDict [T] of observations, actions, rewards, done flags
     batched = ParallelEnv(4, EnvCreator(partial(make_torchrl_env, "square", "D1")))
 
-Specs come from the task: every observation key of `ManipulationEnv.observation()` (its size read from the
+Specs come from the task: every observation key of the environment's `observation()` (its size read from the
 environment built for the task and variant; `<camera>_image` keys are uint8 [H, W, 3]) plus `success`, in one
-`Composite`; the 7-D delta action (mgtorch/envs/controller.py) `Bounded` in [-1, 1]; reward [1] (1 at success,
-as ManipulationEnv's); `terminated` at success, `truncated` at the horizon (the task's `horizon` unless given),
-`done` either. The simulator steps in float64; observations are cast to `obs_dtype` (float32 by default, what
-TorchRL's modules expect; float64 gives the environment's values exactly).
+`Composite`; the 7-D delta action (mgtorch/envs/controller.py; a two-arm task's 14-D, robot0's then robot1's)
+`Bounded` in [-1, 1]; reward [1] (1 at success, as ManipulationEnv's); `terminated` at success, `truncated` at
+the horizon (the task's `horizon` unless given), `done` either. The simulator steps in float64; observations are
+cast to `obs_dtype` (float32 by default, what TorchRL's modules expect; float64 gives the environment's values
+exactly).
 
 Seeding: `set_seed(s)` makes the next resets scenes s, s + 1, s + 2, ... (each `ManipulationEnv.reset(seed)`), the
 rule mgtorch's evaluation uses (episode i of an evaluation is scene `EVAL_SCENE_SEED + i`); without a seed each
@@ -25,20 +27,18 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.base import make_env
 from mgtorch.errors import ConfigError
-
-ACTION_DIM = 7  # position delta 3, axis-angle delta 3, gripper 1
 
 
 class ManipulationTorchRLEnv(EnvBase):
-    """TorchRL `EnvBase` over one `ManipulationEnv` (batch size ()); `self.env` is the environment it steps."""
+    """TorchRL `EnvBase` over one task's environment (batch size ()); `self.env` is the environment it steps."""
 
     def __init__(self, task: str = "stack", variant: str = "D0", horizon: int | None = None,
                  obs_dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu",
                  **env_kwargs: object) -> None:
         super().__init__(device=device, batch_size=torch.Size([]))
-        self.env = ManipulationEnv(task=task, variant=variant, **env_kwargs)
+        self.env = make_env(task, variant, **env_kwargs)
         self.horizon = self.env.task.horizon if horizon is None else int(horizon)
         if self.horizon < 1:
             raise ConfigError(f"horizon must be >= 1 control step, got {self.horizon}")
@@ -51,7 +51,7 @@ class ManipulationTorchRLEnv(EnvBase):
         obs_specs = {key: self._obs_spec(value) for key, value in example.items()}
         obs_specs["success"] = Binary(n=1, dtype=torch.bool, device=self.device)
         self.observation_spec = Composite(obs_specs, device=self.device)
-        self.action_spec = Bounded(-1.0, 1.0, shape=(ACTION_DIM,), dtype=torch.float32, device=self.device)
+        self.action_spec = Bounded(-1.0, 1.0, shape=(self.env.action_dim,), dtype=torch.float32, device=self.device)
         self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32, device=self.device)
         flag = Binary(n=1, dtype=torch.bool, device=self.device)
         self.done_spec = Composite(done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(),

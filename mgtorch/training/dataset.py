@@ -10,11 +10,47 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from mgtorch.data.robomimic_io import Episode, check_finite, list_demos, open_for_reading, read_dataset, read_masks
-from mgtorch.errors import DatasetError
+from mgtorch.data.robomimic_io import (
+    Episode,
+    check_finite,
+    list_demos,
+    open_for_reading,
+    read_dataset,
+    read_env_args,
+    read_masks,
+)
+from mgtorch.envs.task import LOW_DIM_OBS_KEYS
+from mgtorch.errors import DatasetError, UnknownNameError
 from mgtorch.training.actions import DELTA_DIM, absolute_actions, check_action_space
 
-DEFAULT_OBS_KEYS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")
+DEFAULT_OBS_KEYS = LOW_DIM_OBS_KEYS  # a single-arm task's (Task.obs_keys); two-arm tasks read both arms'
+TWO_ARM_ENV_TYPE = "mgtorch_bimanual"  # env_args["type"] of a two-arm env's file (BimanualEnv.env_args)
+
+
+def task_obs_keys(task: str) -> tuple[str, ...]:
+    """The low-dim keys a policy reads by default in ``task``: its ``Task.obs_keys`` (a two-arm task's: both
+    arms' eef pose and gripper, then ``object``). An unknown task is an UnknownNameError naming the registered
+    ones."""
+    from mgtorch.datagen.task_kind import task_kind  # single-arm or two-arm registry
+
+    return tuple(task_kind(task).get_task(task).obs_keys)
+
+
+def file_task(env_args: dict) -> str | None:
+    """The registered task a file's demos were recorded in (its ``env_args``), None for another environment's."""
+    name = env_args.get("env_name")
+    if env_args.get("type") not in ("mgtorch", TWO_ARM_ENV_TYPE) or not isinstance(name, str):
+        return None
+    try:
+        task_obs_keys(name)
+    except UnknownNameError:
+        return None
+    return name
+
+
+def file_arms(env_args: dict) -> int:
+    """How many arms the robot of a file's demos has: 2 for a two-arm env's file, else 1."""
+    return 2 if env_args.get("type") == TWO_ARM_ENV_TYPE else 1
 
 
 def obs_vector(obs: dict[str, np.ndarray], obs_keys: Sequence[str]) -> np.ndarray:
@@ -41,7 +77,9 @@ class SequenceDataset(Dataset):
     over the start and ``pad_after`` over the end of a demo, filled by repeating the first / last step.
 
     ``action_space``: "delta" reads the file's actions (A = 7); "absolute" the controller targets of
-    ``datagen_info/target_pose`` with the gripper column (A = 10, :mod:`mgtorch.training.actions`).
+    ``datagen_info/target_pose`` with the gripper column (A = 10, :mod:`mgtorch.training.actions`); a two-arm
+    file's (env_args of type ``mgtorch_bimanual``) have both arms' (A = 14 / 20). ``obs_keys`` None: the
+    default keys of the file's task (:func:`task_obs_keys`; a file of no registered task: the single-arm ones).
 
     Every demo of the file (all splits) is checked on load: the obs keys used, the actions (width 7) and, for
     "absolute", the target poses must be finite; a DatasetError names the file, demo, key and first bad step."""
@@ -49,7 +87,7 @@ class SequenceDataset(Dataset):
     def __init__(
         self,
         path: str | os.PathLike[str],
-        obs_keys: Sequence[str] = DEFAULT_OBS_KEYS,
+        obs_keys: Sequence[str] | None = None,
         seq_len: int = 1,
         pad_before: int = 0,
         pad_after: int = 0,
@@ -65,10 +103,14 @@ class SequenceDataset(Dataset):
             )
         if split not in ("train", "valid", "all"):
             raise DatasetError(f"split must be train, valid or all, got {split!r}")
+        if obs_keys is None:
+            task = file_task(read_env_args(path))
+            obs_keys = task_obs_keys(task) if task is not None else DEFAULT_OBS_KEYS
         self.path, self.obs_keys, self.seq_len = path, tuple(obs_keys), int(seq_len)
         self.pad_before, self.pad_after = int(pad_before), int(pad_after)
         # the obs keys it uses only: camera frames and next_obs stay on disk
         episodes, self.env_args, self.attrs = read_dataset(path, obs_keys=self.obs_keys, next_obs=False)
+        self.arms = file_arms(self.env_args)
         names = list_demos(path)
         keep = set(split_demos(path, names, split))
         self.demo_names = [n for n in names if n in keep]
@@ -106,7 +148,10 @@ class SequenceDataset(Dataset):
         """[T, D] float32: the obs keys of one demo, each checked finite and as wide as in the first demo."""
         missing = [k for k in self.obs_keys if k not in obs]
         if missing:
-            raise DatasetError(f"{where} has no obs key(s) {missing}; it has {obs_keys_in(self.path, name)}")
+            task = file_task(self.env_args)
+            how = f"train in the task it was recorded in (task={task}) or name" if task else "name"
+            raise DatasetError(f"{where} has no obs key(s) {missing}; it has {obs_keys_in(self.path, name)}; "
+                               f"{how} the keys to read with ++policy.overrides.obs_keys=[...]")
         parts = []
         for k in self.obs_keys:
             with np.errstate(over="ignore"):  # checked after the cast, which turns 1e300 into inf
@@ -122,11 +167,13 @@ class SequenceDataset(Dataset):
     def _checked_actions(self, ep: Episode, where: str) -> np.ndarray:
         """[T, A] float32 actions of one demo in ``self.action_space``, checked for width and finite values."""
         actions = np.asarray(ep.actions, dtype=np.float32)
-        if actions.ndim != 2 or actions.shape[1] != DELTA_DIM:
+        width = DELTA_DIM * self.arms
+        if actions.ndim != 2 or actions.shape[1] != width:
             found = actions.shape[1] if actions.ndim == 2 else list(actions.shape[1:])
-            raise DatasetError(f"{where} actions have width {found}, expected {DELTA_DIM} (the OSC_POSE delta "
-                               f"actions mgtorch's tasks take: position 3, axis-angle 3, gripper 1); train on a "
-                               f"dataset that generate.py wrote")
+            arms = "" if self.arms == 1 else f" of each of the file's {self.arms} arms"
+            raise DatasetError(f"{where} actions have width {found}, expected {width} (the OSC_POSE delta "
+                               f"actions mgtorch's tasks take: position 3, axis-angle 3, gripper 1{arms}); train "
+                               f"on a dataset that generate.py wrote")
         fix = "repair or drop this demo, or regenerate the dataset"
         check_finite(actions, f"{where} actions", fix)
         if self.action_space == "delta":

@@ -9,11 +9,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.base import ManipulationEnv, make_env
 from mgtorch.errors import ConfigError
 from mgtorch.render import VideoWriter, offscreen_available
-from mgtorch.training.actions import step_env
-from mgtorch.training.dataset import DEFAULT_OBS_KEYS, SequenceDataset, obs_vector
+from mgtorch.training.actions import action_width, controllers, step_env
+from mgtorch.training.dataset import SequenceDataset, obs_vector
 from mgtorch.training.image_dataset import image_keys
 from mgtorch.training.precision import autocast
 from models.base import Observation, PolicyBase
@@ -44,7 +44,8 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
                       video_dir: Path | None = None, video_tag: str = "", batch: int = EVAL_BATCH,
                       progress: bool = False, sample_seed: int | None = None) -> list[bool]:
     """Whether each of ``episodes`` closed-loop rollouts succeeded (episode i reset with scene seed ``seed + i``;
-    the trainer passes :data:`EVAL_SCENE_SEED`).
+    the trainer passes :data:`EVAL_SCENE_SEED`), in ``task``'s environment (:func:`mgtorch.envs.base.make_env`:
+    a two-arm task's is a ``BimanualEnv``, stepped with both arms' actions).
 
     Up to ``batch`` episodes run in lockstep, each in its own environment: one ``policy.act`` call on the stacked
     observations per control step, so a network's per-call cost is shared (the compact diffusion preset's chunk:
@@ -54,8 +55,8 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
     the policy's sampling noise (drawn from one generator seeded with ``sample_seed``, None: ``seed``) and float
     rounding. Observations go to the policy's device; its actions come back to the CPU for the simulator.
 
-    obs_keys: the low-dim keys the policy reads (None: its config's ``obs_keys``, else the low-dim default). An
-    image policy's environments render its cameras at its ``image_size`` (what it was trained on), and its
+    obs_keys: the low-dim keys the policy reads (None: its config's ``obs_keys``, else the task's ``obs_keys``).
+    An image policy's environments render its cameras at its ``image_size`` (what it was trained on), and its
     ``act`` gets the dict of the low-dim vector and the frames; the environments' renderers are closed at the end.
 
     videos: the first N episodes are also rendered offscreen to ``video_dir/<tag>ep<i>_<success|fail>.mp4``;
@@ -66,32 +67,38 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
         raise ConfigError(f"the evaluation batch must be >= 1, got {batch}")
     if episodes < 1:
         return []
-    if videos:
-        ok, why = offscreen_available()
-        if not ok:
-            print(f"[mgtorch] videos skipped: no offscreen rendering here ({why})")
-            videos = 0
-    obs_keys = tuple(obs_keys or getattr(policy.cfg, "obs_keys", DEFAULT_OBS_KEYS))
     # the cameras an image policy reads (its config's), none for any other policy (scripted ones included)
     names = tuple(getattr(policy.cfg, "cameras", ()))
     cameras = {"cameras": names, "camera_size": policy.cfg.image_size} if names else {}
-    envs = [ManipulationEnv(task=task, variant=variant, perturb=perturb, **cameras)
-            for _ in range(min(batch, episodes))]
+    envs = [make_env(task, variant, perturb=perturb, **cameras) for _ in range(min(batch, episodes))]
     try:
-        return _rollouts(policy, envs, episodes, horizon, seed, obs_keys, videos, video_dir, video_tag, batch,
-                         progress, sample_seed)
+        return run_rollouts(policy, envs, episodes, horizon, seed, obs_keys, videos, video_dir, video_tag, progress,
+                            sample_seed)
     finally:
         for env in envs:
             env.close()
 
 
-def _rollouts(policy: PolicyBase, envs: list[ManipulationEnv], episodes: int, horizon: int, seed: int,
-              obs_keys: tuple[str, ...], videos: int, video_dir: Path | None, video_tag: str, batch: int,
-              progress: bool, sample_seed: int | None) -> list[bool]:
-    """:func:`rollout_successes` in the environments ``envs`` (one per rollout of a batch)."""
+@torch.no_grad()
+def run_rollouts(policy: PolicyBase, envs: list[ManipulationEnv], episodes: int, horizon: int = 0, seed: int = 0,
+                 obs_keys: tuple[str, ...] | None = None, videos: int = 0, video_dir: Path | None = None,
+                 video_tag: str = "", progress: bool = False, sample_seed: int | None = None) -> list[bool]:
+    """:func:`rollout_successes` in the given environments of one task, ``len(envs)`` episodes in lockstep. Each
+    environment is left where its last episode ended (its success flag is the task's predicate there)."""
     task, variant = envs[0].task.name, envs[0].variant
     horizon = horizon or envs[0].task.horizon
+    if videos:
+        ok, why = offscreen_available()
+        if not ok:
+            print(f"[mgtorch] videos skipped: no offscreen rendering here ({why})")
+            videos = 0
+    obs_keys = tuple(obs_keys or getattr(policy.cfg, "obs_keys", ()) or envs[0].task.obs_keys)
     action_space = policy.cfg.action_space
+    width = action_width(action_space, len(controllers(envs[0])))
+    if policy.action_dim != width:
+        raise ConfigError(f"the policy gives {policy.action_dim}-dim actions but {task} {variant} takes {width}-dim "
+                          f"ones ({action_space}): roll it out in the task it was trained on (task=<name>)")
+    batch = len(envs)
     was_training = policy.training
     policy.eval()
     device = _device(policy)

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from mgtorch.data.robomimic_io import open_for_reading
 from mgtorch.errors import DatasetError
-from mgtorch.training.dataset import DEFAULT_OBS_KEYS, SequenceDataset
+from mgtorch.training.dataset import SequenceDataset
 
 DEFAULT_IMAGE_MEMORY_GB = 8.0
 
@@ -118,7 +118,7 @@ def policy_dataset(path: str | os.PathLike[str], pcfg: Any, split: str, memory_g
     """The windows policy config ``pcfg`` trains on: its window, action space and obs keys, and for an image
     policy (a config with ``cameras``) its cameras' frames."""
     windows = {"seq_len": pcfg.seq_len, "pad_before": pcfg.pad_before, "pad_after": pcfg.pad_after,
-               "action_space": pcfg.action_space, "obs_keys": getattr(pcfg, "obs_keys", DEFAULT_OBS_KEYS),
+               "action_space": pcfg.action_space, "obs_keys": getattr(pcfg, "obs_keys", ()) or None,
                "split": split}
     cameras = getattr(pcfg, "cameras", ())
     if not cameras:

@@ -8,7 +8,7 @@ import random
 import sys
 import time
 import warnings
-from collections.abc import Callable, Collection
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,13 +18,13 @@ import torch
 from tqdm import tqdm
 
 from mgtorch.adapt.registry import adapter_names
-from mgtorch.data.robomimic_io import list_demos
+from mgtorch.data.robomimic_io import list_demos, read_env_args
+from mgtorch.envs.bimanual.registry import is_bimanual
 from mgtorch.envs.config import TaskConfig
-from mgtorch.envs.registry import get_task
 from mgtorch.errors import ConfigError, DatasetError
-from mgtorch.mujoco_log import LOG_NAME, mujoco_warnings_to, route_mujoco_warnings
+from mgtorch.mujoco_log import LOG_NAME, mujoco_warnings_to
 from mgtorch.runs import RunInterrupted, claim_run_dir, generated_dir, training_dir, write_json
-from mgtorch.training.dataset import SequenceDataset, split_demos
+from mgtorch.training.dataset import SequenceDataset, file_task, split_demos, task_obs_keys
 from mgtorch.training.evaluation import EVAL_SCENE_SEED, evaluate, to_device, validation_loss, validation_windows
 from mgtorch.training.image_dataset import DEFAULT_IMAGE_MEMORY_GB, policy_dataset, with_image_size
 from mgtorch.training.metrics import WANDB_MODES, MetricLog, start_wandb
@@ -39,7 +39,7 @@ from mgtorch.training.state import (
     rng_state,
     set_rng_state,
 )
-from models.checkpoint import load_policy, save_policy
+from models.checkpoint import save_policy
 from models.optim import lr_lambda, make_optimizer
 from models.registry import get_spec, make_config, make_policy
 
@@ -145,12 +145,31 @@ def _bar_fields(progress: Progress) -> dict[str, str]:
     return fields
 
 
-def _run_settings(cfg: TrainConfig, pcfg: Any) -> dict[str, Any]:
+def _run_settings(cfg: TrainConfig, pcfg: Any, asked_obs_keys: tuple[str, ...]) -> dict[str, Any]:
     """What a resumed run must share with the checkpoint (steps, evaluation, logging, device and threads may
-    change). The precision as asked: ``auto`` resumes on a machine that resolves it otherwise."""
+    change). The precision as asked: ``auto`` resumes on a machine that resolves it otherwise; the obs keys as
+    asked too, and left out when not set (the task's), as runs recorded them before the field existed."""
+    policy_config = dataclasses.asdict(pcfg) | {"obs_keys": asked_obs_keys}
+    if not asked_obs_keys:
+        del policy_config["obs_keys"]
     return fingerprint({"task": dataclasses.asdict(cfg.task), "policy": cfg.policy.name,
-                        "policy_config": dataclasses.asdict(pcfg), "data": str(cfg.data_path().resolve()),
+                        "policy_config": policy_config, "data": str(cfg.data_path().resolve()),
                         "seed": cfg.seed, "batch_size": cfg.batch_size, "precision": cfg.precision})
+
+
+def check_data_fits_task(path: Path, task: str) -> None:
+    """ConfigError when the file's demos were recorded with another number of arms than ``task`` has (a two-arm
+    file trained for a single-arm task, or the reverse), naming the task to pass."""
+    recorded = file_task(read_env_args(path))
+    if recorded is not None and is_bimanual(recorded) != is_bimanual(task):
+        kinds = ("two-arm", "single-arm") if is_bimanual(recorded) else ("single-arm", "two-arm")
+        raise ConfigError(f"{path} holds {kinds[0]} demos of {recorded} (its env_args), but task={task} is a "
+                          f"{kinds[1]} task; pass task={recorded}")
+
+
+def with_task_obs_keys(pcfg: Any, task: str) -> Any:
+    """``pcfg`` with its ``obs_keys`` set to ``task``'s default where it names none (image policies name theirs)."""
+    return pcfg if pcfg.obs_keys else dataclasses.replace(pcfg, obs_keys=task_obs_keys(task))
 
 
 # Stack D0, diffusion on demos that end at the first success: 8 actions per chunk held up, 4 collapsed
@@ -220,7 +239,10 @@ def _train(cfg: TrainConfig, out: Path, device: torch.device, precision: str, th
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     random.seed(cfg.seed)
+    check_data_fits_task(cfg.data_path(), cfg.task.name)
     pcfg = make_config(cfg.policy.name, dict(cfg.policy.overrides))
+    asked_obs_keys = pcfg.obs_keys
+    pcfg = with_task_obs_keys(pcfg, cfg.task.name)  # so the checkpoint names the keys it reads
     dataset = policy_dataset(cfg.data_path(), pcfg, "train", cfg.data.image_memory_gb, cfg.progress)
     pcfg = with_image_size(pcfg, dataset)  # an image policy's image_size 0: the file's frames
     budget_left = cfg.data.image_memory_gb - getattr(dataset, "frame_bytes", 0) / 1e9
@@ -232,7 +254,7 @@ def _train(cfg: TrainConfig, out: Path, device: torch.device, precision: str, th
     policy.to(device).train()
     optimizer = make_optimizer(policy)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(pcfg, cfg.steps))
-    settings = _run_settings(cfg, pcfg)
+    settings = _run_settings(cfg, pcfg, asked_obs_keys)
     progress = Progress()
     if resuming:
         weights, state = read_checkpoint(last_path)
@@ -343,49 +365,3 @@ def _train(cfg: TrainConfig, out: Path, device: torch.device, precision: str, th
     write_json(out / "summary.json", summary)  # a NaN loss is written as null
     log.close({k: v for k, v in summary.items() if k in ("success_rate", "best_success_rate", "wall_time_s")})
     return summary
-
-
-def checkpoint_task(cfg: TrainConfig, meta: dict[str, Any], explicit: Collection[str] = ()) -> TaskConfig:
-    """The task a checkpoint is rolled out in: the one it was trained on (checkpoints record it), except what the
-    command line sets (``explicit``: Hydra's override keys; ``task=...`` replaces it all, ``task.<field>=...``
-    that field). A checkpoint from before tasks were recorded uses ``cfg.task``."""
-    trained = meta.get("extra", {}).get("task")
-    if not isinstance(trained, dict) or "task" in explicit:
-        return cfg.task
-    ours = dataclasses.asdict(cfg.task)
-    known = {k: v for k, v in trained.items() if k in ours}
-    return TaskConfig(**{**ours, **known, **{k: ours[k] for k in ours if f"task.{k}" in explicit}})
-
-
-def checkpoint_horizon(cfg: TrainConfig, meta: dict[str, Any], explicit: Collection[str] = ()) -> int:
-    """The rollout horizon for ``mode=eval``: the one the checkpoint was scored with (0: its task's), unless
-    ``eval_horizon=`` is on the command line or the checkpoint predates recording it."""
-    recorded = meta.get("extra", {}).get("eval_horizon")
-    return cfg.eval_horizon if "eval_horizon" in explicit or not isinstance(recorded, int) else recorded
-
-
-def evaluate_checkpoint(cfg: TrainConfig, explicit: Collection[str] = ()) -> dict[str, Any]:
-    """Roll ``cfg.ckpt`` out alone, in :func:`checkpoint_task`'s task for :func:`checkpoint_horizon` steps, with the
-    policy config fields the command line sets (``++policy.overrides.<field>=``, inference fields only)."""
-    device = resolve_device(cfg.device)
-    threads = apply_threads(cfg.threads)
-    route_mujoco_warnings(None)  # not MUJOCO_LOG.TXT in the working directory
-    policy, meta = load_policy(cfg.ckpt)
-    policy.to(device)
-    # ++policy.overrides.<field>= on the command line: act with another inference setting (e.g. DDIM steps)
-    inference = {k: v for k, v in cfg.policy.overrides.items() if f"policy.overrides.{k}" in explicit}
-    if inference:
-        policy.set_inference(inference)
-    task = checkpoint_task(cfg, meta, explicit)
-    horizon = checkpoint_horizon(cfg, meta, explicit) or get_task(task.name, task.variant).horizon
-    video_dir = Path(cfg.out) / "videos" if cfg.out else Path(cfg.ckpt).parent / "videos"
-    rate = evaluate(policy, task.name, task.variant, max(1, cfg.eval_episodes), horizon, seed=EVAL_SCENE_SEED,
-                    sample_seed=cfg.seed, perturb=task.perturb, videos=cfg.videos, video_dir=video_dir,
-                    video_tag=f"{Path(cfg.ckpt).stem}_", progress=cfg.progress)
-    result = {"ckpt": cfg.ckpt, "policy": meta["name"], "task": task.name, "variant": task.variant,
-              "perturb": task.perturb, "episodes": max(1, cfg.eval_episodes), "eval_horizon": horizon,
-              **({"inference": inference} if inference else {}), "device": str(device), "threads": threads,
-              "success_rate": rate}
-    if cfg.videos and video_dir.is_dir():
-        result["videos"] = str(video_dir)
-    return result

@@ -60,6 +60,8 @@ class Arm:
 class BimanualEnv(ManipulationEnv):
     """A two-arm task's scene with both Pandas, their controllers and generation's bookkeeping."""
 
+    action_dim = ACTION_DIM
+
     def __init__(self, cfg: EnvConfig | None = None, **overrides: object) -> None:  # noqa: PLR0915
         ensure_mujoco_warnings_routed()
         if cfg is None:

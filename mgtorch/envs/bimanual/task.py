@@ -18,6 +18,9 @@ from mgtorch.errors import ConfigError
 
 SUBTASK_TYPES = ("parallel", "coordination", "sequential")
 NUM_ARMS = 2
+# both arms' proprioception as robosuite names it, then the task's object state
+TWO_ARM_OBS_KEYS = tuple(f"robot{a}_{k}" for a in range(NUM_ARMS) for k in ("eef_pos", "eef_quat", "gripper_qpos")
+                         ) + ("object",)
 
 
 @dataclass(frozen=True)
@@ -33,6 +36,7 @@ class BimanualTask(Task):
     empty. Signals from `subtask_signals` are shared by the arms; each subtask names its own."""
 
     arm_subtasks: tuple[tuple[ArmSubtask, ...], tuple[ArmSubtask, ...]] = ((), ())
+    obs_keys = TWO_ARM_OBS_KEYS
 
     def check_subtasks(self) -> None:
         """ConfigError unless the declared types are consistent (see the module docstring)."""
