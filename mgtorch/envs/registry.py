@@ -56,5 +56,13 @@ def get_task(name: str, variant: str | None = None) -> Task:
     return task
 
 
+def lookup_task(name: str, variant: str | None = None) -> Task:
+    """A registered task of either kind: a two-arm task's (mgtorch/envs/bimanual/registry.py, its own registry),
+    else :func:`get_task`'s, whose error names the single-arm tasks."""
+    from mgtorch.envs.bimanual.registry import get_bimanual_task, is_bimanual  # its tasks build on this package's
+
+    return get_bimanual_task(name, variant) if is_bimanual(name) else get_task(name, variant)
+
+
 def task_names() -> list[str]:
     return TASKS.names()

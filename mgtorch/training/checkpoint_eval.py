@@ -8,8 +8,8 @@ from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
-from mgtorch.datagen.task_kind import task_kind
 from mgtorch.envs.config import TaskConfig
+from mgtorch.envs.registry import lookup_task
 from mgtorch.mujoco_log import route_mujoco_warnings
 from mgtorch.training.evaluation import EVAL_SCENE_SEED, evaluate
 from mgtorch.training.precision import apply_threads, resolve_device
@@ -49,8 +49,7 @@ def evaluate_checkpoint(cfg: TrainConfig, explicit: Collection[str] = ()) -> dic
     if inference:
         policy.set_inference(inference)
     task = checkpoint_task(cfg, meta, explicit)
-    horizon = checkpoint_horizon(cfg, meta, explicit) or task_kind(task.name).get_task(task.name,
-                                                                                      task.variant).horizon
+    horizon = checkpoint_horizon(cfg, meta, explicit) or lookup_task(task.name, task.variant).horizon
     video_dir = Path(cfg.out) / "videos" if cfg.out else Path(cfg.ckpt).parent / "videos"
     rate = evaluate(policy, task.name, task.variant, max(1, cfg.eval_episodes), horizon, seed=EVAL_SCENE_SEED,
                     sample_seed=cfg.seed, perturb=task.perturb, videos=cfg.videos, video_dir=video_dir,

@@ -19,6 +19,7 @@ from mgtorch.data.robomimic_io import (
     read_env_args,
     read_masks,
 )
+from mgtorch.envs.registry import lookup_task
 from mgtorch.envs.task import LOW_DIM_OBS_KEYS
 from mgtorch.errors import DatasetError, UnknownNameError
 from mgtorch.training.actions import DELTA_DIM, absolute_actions, check_action_space
@@ -31,9 +32,7 @@ def task_obs_keys(task: str) -> tuple[str, ...]:
     """The low-dim keys a policy reads by default in ``task``: its ``Task.obs_keys`` (a two-arm task's: both
     arms' eef pose and gripper, then ``object``). An unknown task is an UnknownNameError naming the registered
     ones."""
-    from mgtorch.datagen.task_kind import task_kind  # single-arm or two-arm registry
-
-    return tuple(task_kind(task).get_task(task).obs_keys)
+    return tuple(lookup_task(task).obs_keys)
 
 
 def file_task(env_args: dict) -> str | None:
