@@ -41,7 +41,7 @@ def file_task(env_args: dict) -> str | None:
     if env_args.get("type") not in ("mgtorch", TWO_ARM_ENV_TYPE) or not isinstance(name, str):
         return None
     try:
-        task_obs_keys(name)
+        lookup_task(name)
     except UnknownNameError:
         return None
     return name
@@ -80,7 +80,7 @@ class SequenceDataset(Dataset):
     file's (env_args of type ``mgtorch_bimanual``) have both arms' (A = 14 / 20). ``obs_keys`` None: the
     default keys of the file's task (:func:`task_obs_keys`; a file of no registered task: the single-arm ones).
 
-    Every demo of the file (all splits) is checked on load: the obs keys used, the actions (width 7) and, for
+    Every demo of the file (all splits) is checked on load: the obs keys used, the actions (width 7 per arm) and, for
     "absolute", the target poses must be finite; a DatasetError names the file, demo, key and first bad step."""
 
     def __init__(
