@@ -4,8 +4,11 @@ simulated steps per kept demo with and without `datagen.feasibility`, and batche
     python -m bench.transit --attempts 30 --cases square:D0 square:D0_obstacle stack:D0 --out bench_transit.json
 
 Attempts run in this process, one after another (`_run_attempt`, as a one-worker run does, without the files).
-Each case runs linear with whole segments (MimicGen's default), then linear / plan / optimize with segments
-trimmed to their skill part (`--skill-radius`); time per transit counts plan and optimize calls only.
+Each case runs linear with whole segments (MimicGen's default), then each of `--modes` with segments trimmed to
+their skill part (`--skill-radius`): linear, plan, optimize (from linear) and optimize:plan (optimize from plan's
+path and linear, `datagen.optimize_init=plan`); time per transit counts plan and optimize calls only.
+`--trajopt-cases` times the optimiser before and after its rewrite on the same inputs: every optimisation of a few
+optimize attempts, by the reference (mgtorch/datagen/trajopt_reference.py) and by trajopt.optimize.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import mgtorch.datagen.generator as generator
 from mgtorch.datagen.config import DatagenConfig, GenerateConfig
 from mgtorch.datagen.feasibility import kinematics, solve_targets
 from mgtorch.datagen.runner import _init_worker, _run_attempt
+from mgtorch.datagen.trajopt_reference import ReferenceCost, reference_optimize
 from mgtorch.envs.config import TaskConfig
 from mgtorch.envs.registry import get_task
 
@@ -61,6 +65,48 @@ def run_case(task: str, variant: str, source: Path, attempts: int, **datagen: ob
             "transit_s_p90": float(np.percentile(times, 90)) if times else 0.0, "transits": len(times)}
 
 
+def mode_config(mode: str) -> dict[str, str]:
+    """"optimize:plan" -> {transit: optimize, optimize_init: plan}; "plan" -> {transit: plan}."""
+    transit, _, init = mode.partition(":")
+    return {"transit": transit, **({"optimize_init": init} if init else {})}
+
+
+def trajopt_speed(task: str, variant: str, source: Path, attempts: int, skill_radius: float) -> dict:
+    """CPU seconds per optimisation, reference vs trajopt.optimize, on the optimisations of `attempts` optimize
+    attempts (their costs and initialisations recorded as they ran), and the largest relative difference of the
+    final costs."""
+    import mgtorch.datagen.transit as transit_mod
+
+    recorded, inner = [], transit_mod.optimize
+
+    def record(cost, Q0):  # type: ignore[no-untyped-def]
+        recorded.append((cost, Q0.clone()))
+        return inner(cost, Q0)
+
+    transit_mod.optimize = record
+    try:
+        run_case(task, variant, source, attempts, transit="optimize", skill_radius=skill_radius)
+    finally:
+        transit_mod.optimize = inner
+    c0 = recorded[0][0]
+    # torch.optim's first use in a process imports torch._dynamo (1-2 s): out of the timing
+    reference_optimize(ReferenceCost(c0.kin, c0.q0, c0.T_goal, c0.boxes, c0.held, c0.margin), recorded[0][1], iters=1)
+    t_ref = t_new = 0.0
+    worst = 0.0
+    for cost, Q0 in tqdm(recorded, desc=f"trajopt before/after {task} {variant}", leave=False):
+        ref = ReferenceCost(cost.kin, cost.q0, cost.T_goal, cost.boxes, cost.held, cost.margin)
+        t = time.process_time()
+        _, c_ref = reference_optimize(ref, Q0)
+        t_ref += time.process_time() - t
+        t = time.process_time()
+        _, c_new = inner(cost, Q0)
+        t_new += time.process_time() - t
+        worst = max(worst, float(((c_new - c_ref) / c_ref).abs().max()))
+    n, N = len(recorded), [q.shape[1] for _, q in recorded]
+    return {"task": task, "variant": variant, "optimisations": n, "waypoints": f"{min(N)}-{max(N)}",
+            "reference_s": t_ref / n, "fast_s": t_new / n, "speedup": t_ref / t_new, "max_rel_cost_diff": worst}
+
+
 def ik_throughput(source: Path, n: int = 1000) -> dict[str, float]:
     """Targets per second of the batched feasibility IK: on n reachable targets anywhere (FK of random joints,
     from mid-range joints), and on every target of a source file's demos, one demo (a batch) at a time from the
@@ -91,16 +137,23 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--attempts", type=int, default=30)
     p.add_argument("--optimize-attempts", type=int, default=0, help="attempts of transit=optimize (0: --attempts)")
     p.add_argument("--cases", nargs="+", default=["square:D0", "square:D0_obstacle", "stack:D0"])
-    p.add_argument("--modes", nargs="+", default=["linear", "plan", "optimize"])
+    p.add_argument("--modes", nargs="+", default=["linear", "plan", "optimize", "optimize:plan"])
     p.add_argument("--skill-radius", type=float, default=0.1)
     p.add_argument("--feasibility-cases", nargs="*", default=["square:D2", "stack:D1"])
+    p.add_argument("--trajopt-cases", nargs="*", default=[], help="task:variant cases to time the optimiser on")
+    p.add_argument("--trajopt-attempts", type=int, default=5)
     p.add_argument("--source-dir", type=Path, default=Path("data/source"))
     p.add_argument("--out", type=Path, default=None)
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     rows = []
     cases = [c.split(":") for c in a.cases]
-    for task, variant in [*cases, *(c.split(":") for c in a.feasibility_cases)]:
+    for mode in a.modes:
+        try:
+            DatagenConfig(**mode_config(mode))
+        except Exception as e:  # noqa: BLE001  (ConfigError; the message names the key)
+            p.error(f"--modes {mode}: {e}")
+    for task, variant in [*cases, *(c.split(":") for c in [*a.feasibility_cases, *a.trajopt_cases])]:
         get_task(task, variant)  # an unknown task or variant fails before anything runs
         if not (a.source_dir / f"{task}_D0_hold10.hdf5").exists():
             p.error(f"no source demos {a.source_dir / f'{task}_D0_hold10.hdf5'}; pass --source-dir")
@@ -108,19 +161,22 @@ def main(argv: list[str] | None = None) -> None:
         src = a.source_dir / f"{task}_D0_hold10.hdf5"
         rows.append(run_case(task, variant, src, a.attempts, transit="linear"))
         for mode in a.modes:
-            n = a.optimize_attempts if mode == "optimize" and a.optimize_attempts else a.attempts
-            rows.append(run_case(task, variant, src, n, transit=mode, skill_radius=a.skill_radius))
+            n = a.optimize_attempts if mode.startswith("optimize") and a.optimize_attempts else a.attempts
+            rows.append(run_case(task, variant, src, n, **mode_config(mode), skill_radius=a.skill_radius))
         print(json.dumps(rows[-len(a.modes) - 1:], indent=1), file=sys.stderr)
     feas = []
     for task, variant in (c.split(":") for c in a.feasibility_cases):
         src = a.source_dir / f"{task}_D0_hold10.hdf5"
         for on in (False, True):
             feas.append(run_case(task, variant, src, a.attempts, feasibility=on))
+    speed = [trajopt_speed(task, variant, a.source_dir / f"{task}_D0_hold10.hdf5", a.trajopt_attempts,
+                           a.skill_radius) for task, variant in (c.split(":") for c in a.trajopt_cases)]
     ik = ik_throughput(a.source_dir / "stack_D0_hold10.hdf5")
     print("| task | variant | transit | skill_radius | attempts | success | demos/min | s/attempt | "
           "s/transit (mean, p90) | aborted |\n|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['task']} | {r['variant']} | {r['transit']} | {r.get('skill_radius', 0.0)} | {r['attempts']} | "
+        transit = r["transit"] + (f" ({r['optimize_init']})" if "optimize_init" in r else "")
+        print(f"| {r['task']} | {r['variant']} | {transit} | {r.get('skill_radius', 0.0)} | {r['attempts']} | "
               f"{r['success_rate']:.0%} | {r['demos_per_min']:.1f} | {r['s_per_attempt']:.2f} | "
               f"{r['transit_s_mean']:.3f}, {r['transit_s_p90']:.3f} | {r['aborted'] or ''} |")
     print("\n| task | variant | feasibility | attempts | success | steps per kept demo | s/attempt | aborted |\n"
@@ -128,10 +184,16 @@ def main(argv: list[str] | None = None) -> None:
     for r in feas:
         print(f"| {r['task']} | {r['variant']} | {r['feasibility']} | {r['attempts']} | {r['success_rate']:.0%} | "
               f"{r['steps_per_kept_demo']:.0f} | {r['s_per_attempt']:.2f} | {r['aborted'] or ''} |")
+    if speed:
+        print("\n| task | variant | optimisations | waypoints N | reference s | now s | speedup | "
+              "max rel. cost diff |\n|---|---|---|---|---|---|---|---|")
+    for r in speed:
+        print(f"| {r['task']} | {r['variant']} | {r['optimisations']} | {r['waypoints']} | {r['reference_s']:.3f} | "
+              f"{r['fast_s']:.3f} | {r['speedup']:.1f}x | {r['max_rel_cost_diff']:.1e} |")
     print(f"\nbatched IK (feasibility): {ik['random_targets_per_s']:.0f} targets/s on 1000 random reachable targets "
           f"from mid-range joints, {ik['demo_targets_per_s']:.0f} targets/s on Stack's source demos (a demo a batch)")
     if a.out:
-        a.out.write_text(json.dumps({"transit": rows, "feasibility": feas, "ik": ik}, indent=1))
+        a.out.write_text(json.dumps({"transit": rows, "feasibility": feas, "trajopt": speed, "ik": ik}, indent=1))
 
 
 if __name__ == "__main__":

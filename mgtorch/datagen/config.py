@@ -14,6 +14,7 @@ from mgtorch.errors import ConfigError
 SEGMENTATIONS = ("signals", "gripper", "file")  # datagen.segmentation (mgtorch/datagen/segmentation.py)
 LAUNCHERS = ("local", "ray")  # launcher (ray: mgtorch/datagen/ray_launcher.py)
 TRANSITS = ("linear", "plan", "optimize")  # DatagenConfig.transit (mgtorch/datagen/transit.py)
+OPTIMIZE_INITS = ("linear", "plan")  # DatagenConfig.optimize_init
 
 
 @dataclass
@@ -54,6 +55,9 @@ class DatagenConfig:
     # collision-free; needs the [plan] extra) | optimize (joint-space trajectory optimisation through the kinematics)
     transit: str = "linear"
     plan_time: float = 2.0  # s a plan may search before the attempt is aborted (transit=plan)
+    # transit=optimize's initialisations: linear (the straight transit and its lifted / sideways variants) | plan
+    # (OMPL's path first, then those; needs the [plan] extra); docs/transit.md
+    optimize_init: str = "linear"
     # start each segment at its first target within this many metres (horizontally) of its reference object, so
     # the free-space motion before it is transit (SkillMimicGen's skill segments); 0: the whole segment (MimicGen)
     skill_radius: float = 0.0
@@ -81,7 +85,10 @@ class DatagenConfig:
             raise ConfigError(f"datagen.subtask_types={self.subtask_types!r} is not one of ['declared', 'parallel']")
         if self.transit not in TRANSITS:
             raise ConfigError(f"datagen.transit={self.transit!r} is not one of {list(TRANSITS)}")
-        if self.transit == "plan":  # OMPL is an extra: say so now, not at the first attempt's first transit
+        if self.optimize_init not in OPTIMIZE_INITS:
+            raise ConfigError(f"datagen.optimize_init={self.optimize_init!r} is not one of {list(OPTIMIZE_INITS)}")
+        # OMPL is an extra: say so now, not at the first attempt's first transit
+        if self.transit == "plan" or (self.transit == "optimize" and self.optimize_init == "plan"):
             from mgtorch.datagen.planning import require_ompl
 
             require_ompl()

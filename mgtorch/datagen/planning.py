@@ -42,8 +42,8 @@ class TransitFailed(Exception):
 
 def require_ompl() -> None:
     if ob is None:
-        raise ConfigError("datagen.transit=plan needs OMPL's Python bindings: pip install -e '.[plan]' "
-                          "(ompl==2.0.1)")
+        raise ConfigError("datagen.transit=plan and datagen.optimize_init=plan need OMPL's Python bindings: "
+                          "pip install -e '.[plan]' (ompl==2.0.1)")
 
 
 def plan_path(checker: ConfigChecker, q_start: np.ndarray, q_goal: np.ndarray, q_min: np.ndarray,

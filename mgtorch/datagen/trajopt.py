@@ -11,10 +11,18 @@ kept). Cost per initialisation (`TransitCost`, all terms differentiable):
                 hand and on the held object against the scene's geometry, each geom by its oriented bounding box
                 (MuJoCo's geom_aabb); the last two waypoints left out (the goal may be close to its object)
 
-Warm start: the linear transit's poses (`transit_poses`) solved by batched IK (initialisation 0), and the same
-poses lifted by 0.1 / 0.2 / 0.3 m or pushed sideways by +/- 0.15 m at mid-transit (a half sine), each solved by
-IK. The generator checks the results with MuJoCo (`ConfigChecker`), lowest final cost first, and keeps the first
-that passes.
+Warm start: the linear transit's poses (`transit_poses`) solved by batched IK, and the same poses lifted by
+0.1 / 0.2 / 0.3 m or pushed sideways by +/- 0.15 m at mid-transit (a half sine), each solved by IK; with
+`datagen.optimize_init=plan`, OMPL's collision-free path (mgtorch/datagen/planning.py) resampled to the N
+waypoints comes first. The generator checks the results with MuJoCo (`ConfigChecker`), lowest final cost first,
+and keeps the first that passes.
+
+How it is computed: every point the cost reads (the grip site and its axes' tips, the arm frames' origins, the
+hand's box, the held object's points) comes from one FK node with its own backward (`ChainPoints`,
+mgtorch/chain_points.py), the clearance and its gradient from one pass over the sphere-box pairs near enough to
+count (`clearance`, mgtorch/datagen/clearance.py), and Adam is written out; the cost is the one first written by
+autograd through pytorch-kinematics (mgtorch/datagen/trajopt_reference.py), equal to it to rounding on fixed
+inputs (tests/test_trajopt.py) at a third of the time (docs/transit.md).
 """
 
 from __future__ import annotations
@@ -23,6 +31,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from mgtorch.chain_points import ChainPoints
+from mgtorch.datagen.clearance import box_sdf, clearance  # noqa: F401  (box_sdf: re-exported)
 from mgtorch.envs.controller import JOINT_SPEED_LIMITS
 from mgtorch.kinematics import PandaKinematics
 
@@ -35,18 +45,6 @@ DT = 0.05  # s, one control step (20 Hz)
 INITS = ((0.0, 0.0), (0.1, 0.0), (0.2, 0.0), (0.3, 0.0), (0.1, 0.15), (0.1, -0.15))  # (lift, sideways) m
 
 
-def box_sdf(points: Tensor, T_world_box: Tensor, half: Tensor) -> Tensor:
-    """Signed distance of points [..., P, 3] to G oriented boxes (T_world_box [G, 4, 4], half sizes [G, 3]):
-    [..., P, G], negative inside."""
-    R, t = T_world_box[:, :3, :3], T_world_box[:, :3, 3]
-    local = torch.einsum("gji,...pgj->...pgi", R, points[..., :, None, :] - t)  # R^T (p - t)
-    d = local.abs() - half
-    outside = d.clamp_min(0.0)
-    # the norm's gradient at 0 is NaN; outside is exactly 0 only inside the box, where the max term takes over
-    out_norm = torch.sqrt((outside * outside).sum(-1) + 1e-12) - 1e-6
-    return out_norm + d.amax(-1).clamp_max(0.0)
-
-
 class TransitCost(nn.Module):
     """cost(Q [B, N, 7]) -> [B]; q0 [7] is the fixed start, T_goal [4, 4] the pose to end on."""
 
@@ -55,54 +53,61 @@ class TransitCost(nn.Module):
         """boxes: (T_world_box [G, 4, 4], half [G, 3]); held_points [H, 3] in the grip-site frame (H may be 0)."""
         super().__init__()
         self.kin, self.q0, self.T_goal, self.boxes, self.held, self.margin = kin, q0, T_goal, boxes, held_points, margin
-        self.v_max = 0.6 * torch.tensor(JOINT_SPEED_LIMITS, dtype=q0.dtype)
-        self.hand_points = torch.tensor(HAND_POINTS, dtype=q0.dtype)
+        dt = q0.dtype
+        self.v_max = 0.6 * torch.tensor(JOINT_SPEED_LIMITS, dtype=dt)
+        # the points the cost reads, one FK (`ChainPoints`): the grip site and its axes' tips (the goal's pose),
+        # the arm frames' origins, the hand's box, the held object's points
+        eye = torch.eye(3, dtype=dt)
+        frames = ["grip_site"] * 4 + list(ARM_FRAMES) + ["hand"] * len(HAND_POINTS) + ["grip_site"] * len(held_points)
+        local = torch.cat((torch.zeros(1, 3, dtype=dt), eye, torch.zeros(len(ARM_FRAMES), 3, dtype=dt),
+                           torch.tensor(HAND_POINTS, dtype=dt), held_points.to(dt)))
+        self.points = ChainPoints(kin, frames, local)
+        self.radii = torch.cat((torch.full((2 * len(ARM_FRAMES) - 1,), ARM_RADIUS, dtype=dt),
+                                torch.full((len(HAND_POINTS),), HAND_RADIUS, dtype=dt),
+                                torch.full((len(held_points),), 0.01, dtype=dt)))
         self.terms: dict[str, Tensor] = {}
 
     def forward(self, Q: Tensor) -> Tensor:
-        kin, B = self.kin, Q.shape[0]
+        kin, B, F = self.kin, Q.shape[0], len(ARM_FRAMES)
         full = torch.cat((self.q0.expand(B, 1, 7), Q), dim=1)  # [B, N + 1, 7]
-        frames = kin.fk_frames(Q, (*ARM_FRAMES, "grip_site"))
-        T_eef = frames["grip_site"]  # [B, N, 4, 4]
-        goal = ((T_eef[:, -1, :3, 3] - self.T_goal[:3, 3]) ** 2).sum(-1) / 0.005**2 \
-            + ((T_eef[:, -1, :3, :3] - self.T_goal[:3, :3]) ** 2).sum((-1, -2)) / 0.05**2
+        x = self.points(Q)  # [B, N, 4 + F + 3 + H, 3]
+        eef = x[:, -1, :4]  # the grip site and its axes' tips at the last waypoint
+        # |R - R*|_F^2 column by column: the axes are the tips less the origin
+        goal = ((eef[:, 0] - self.T_goal[:3, 3]) ** 2).sum(-1) / 0.005**2 \
+            + ((eef[:, 1:] - eef[:, :1] - self.T_goal[:3, :3].T) ** 2).sum((-1, -2)) / 0.05**2
         acc = full[:, 2:] - 2 * full[:, 1:-1] + full[:, :-2]
         smooth = (acc**2).sum((-1, -2)) / 0.01**2
         lo, hi = kin.q_min + 0.05, kin.q_max - 0.05
         limits = ((Q - hi).clamp_min(0) ** 2 + (lo - Q).clamp_min(0) ** 2).sum((-1, -2)) / 0.01**2
         speed = (((full[:, 1:] - full[:, :-1]).abs() / DT - self.v_max).clamp_min(0) ** 2).sum((-1, -2)) / 0.1**2
-        centres = torch.stack([frames[f][..., :3, 3] for f in ARM_FRAMES], dim=-2)  # [B, N, F, 3]
-        mids = 0.5 * (centres[..., 1:, :] + centres[..., :-1, :])
-        T_hand = frames["hand"]
-        hand = (T_hand[..., None, :3, :3] @ self.hand_points[:, :, None])[..., 0] + T_hand[..., None, :3, 3]
-        pts = torch.cat((centres, mids, hand), dim=-2)
-        radii = torch.full(pts.shape[-2:-1], ARM_RADIUS, dtype=Q.dtype)
-        radii[-len(HAND_POINTS):] = HAND_RADIUS
-        if len(self.held):
-            held = (T_eef[..., None, :3, :3] @ self.held[:, :, None])[..., 0] + T_eef[..., None, :3, 3]
-            pts = torch.cat((pts, held), dim=-2)
-            radii = torch.cat((radii, torch.full((len(self.held),), 0.01, dtype=Q.dtype)))
-        clearance = torch.zeros(B, dtype=Q.dtype)
+        clear = torch.zeros(B, dtype=Q.dtype)
         if len(self.boxes[0]):
-            sdf = box_sdf(pts, *self.boxes)  # [B, N, P, G]
-            pen = (radii[:, None] + self.margin - sdf).clamp_min(0) / self.margin
             # the last two waypoints are at the goal, which may lie close to the object it is about
-            clearance = (pen[:, :-2] ** 2).sum((-1, -2, -3))
-        self.terms = {"goal": goal, "smooth": smooth, "limits": limits, "speed": speed, "clearance": clearance}
-        return goal + smooth + limits + speed + 100.0 * clearance
+            centres = x[:, :-2, 4:4 + F]
+            pts = torch.cat((centres, 0.5 * (centres[..., 1:, :] + centres[..., :-1, :]), x[:, :-2, 4 + F:]), -2)
+            clear = clearance(pts, self.radii, *self.boxes, self.margin).sum(-1)
+        self.terms = {"goal": goal, "smooth": smooth, "limits": limits, "speed": speed, "clearance": clear}
+        return goal + smooth + limits + speed + 100.0 * clear
 
 
 def optimize(cost: TransitCost, Q_init: Tensor, iters: int = 100, lr: float = 0.02) -> tuple[Tensor, Tensor]:
-    """Adam on all B initialisations Q_init [B, N, 7] at once; returns (Q [B, N, 7], cost [B]) at the end."""
+    """Adam (torch.optim.Adam's update, its default betas and eps) on all B initialisations Q_init [B, N, 7] at
+    once, the learning rate decaying exponentially to a tenth over `iters`; returns (Q [B, N, 7], cost [B]) at
+    the end. Written out rather than torch.optim.Adam: the same arithmetic without the optimiser's per-step
+    bookkeeping, nor its first construction in a process (which imports torch._dynamo: 1-2 s)."""
+    b1, b2, eps = 0.9, 0.999, 1e-8
+    gamma = 0.1 ** (1 / iters)
     Q = Q_init.clone().requires_grad_(True)
-    opt = torch.optim.Adam([Q], lr=lr)
-    decay = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=0.1 ** (1 / iters))  # to a tenth at the end
-    for _ in range(iters):
-        opt.zero_grad(set_to_none=True)
-        c = cost(Q)
-        c.sum().backward()
-        opt.step()
-        decay.step()
+    m, v = torch.zeros_like(Q), torch.zeros_like(Q)
+    step_lr = lr
+    for k in range(1, iters + 1):
+        (g,) = torch.autograd.grad(cost(Q).sum(), Q)
+        with torch.no_grad():
+            m.mul_(b1).add_(g, alpha=1 - b1)
+            v.mul_(b2).addcmul_(g, g, value=1 - b2)
+            denom = (v.sqrt() / (1 - b2**k) ** 0.5).add_(eps)
+            Q.addcdiv_(m, denom, value=-step_lr / (1 - b1**k))
+        step_lr *= gamma
     with torch.no_grad():
         return Q.detach(), cost(Q)
 

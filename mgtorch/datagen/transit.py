@@ -4,7 +4,8 @@ linear    MimicGen's straight interpolation in pose space (`transit_poses`; the 
 plan      a collision-free joint-space path by OMPL (mgtorch/datagen/planning.py) to an IK solution of the first
           pose, checked by MuJoCo against the scene with the held object moving with the hand.
 optimize  joint-space trajectory optimisation by autograd through the kinematics (mgtorch/datagen/trajopt.py),
-          warm-started from linear, then checked by the same MuJoCo check.
+          warm-started from linear (`datagen.optimize_init=linear`) or from plan's path and linear
+          (`optimize_init=plan`), then checked by the same MuJoCo check.
 
 plan and optimize return joint paths; they are executed as the grip-site poses of their states (FK), through the
 same pose controller and delta actions as every other step, so the stored actions keep the datasets' one action
@@ -79,27 +80,49 @@ def _joint_path(env, cfg, T_start: np.ndarray, T_to: np.ndarray, held: str | Non
     if chk.penetrates(goal.q[0].numpy()):
         raise TransitFailed("plan_goal_in_collision")
     chk.allow(goal.q[0].numpy())
-    for Q in optimize_paths(kin, chk, q_now, T_start, T_to):  # cheapest first; the first MuJoCo passes is kept
+    plan = None
+    if cfg.optimize_init == "plan":
+        try:
+            plan = plan_path(chk, q_now, goal.q[0].numpy(), kin.q_min.numpy(), kin.q_max.numpy(), cfg.plan_time)
+        except TransitFailed:  # no plan in time: the linear initialisations alone
+            plan = None
+    for Q in optimize_paths(kin, chk, q_now, T_start, T_to, plan):  # cheapest first; the first MuJoCo passes
         if chk.path_valid(densify(kin, Q, MAX_JOINT_STEP / 3, MAX_EEF_STEP / 3)):
             return densify(kin, Q, MAX_JOINT_STEP, MAX_EEF_STEP)
     raise TransitFailed("optimize_collides")
 
 
-def optimize_paths(kin, chk: ConfigChecker, q_now: np.ndarray, T_start: np.ndarray,
-                   T_to: np.ndarray) -> list[np.ndarray]:
-    """The optimised initialisations (trajopt.INITS), lowest final cost first: each Q [N + 1, 7] from q_now."""
-    dist = float(np.linalg.norm(T_to[:3, 3] - T_start[:3, 3]))
-    n = int(np.clip(np.ceil(dist / 0.02), 10, 50))  # waypoints 2 cm apart on the straight line
+def optimize_paths(kin, chk: ConfigChecker, q_now: np.ndarray, T_start: np.ndarray, T_to: np.ndarray,
+                   plan: np.ndarray | None = None) -> list[np.ndarray]:
+    """The optimised initialisations, lowest final cost first: each Q [N + 1, 7] from q_now. They are the linear
+    transit and its variants (trajopt.INITS), after a planned path plan [M, 7] (q_now to the goal) when given."""
+    length = float(np.linalg.norm(T_to[:3, 3] - T_start[:3, 3]))
+    if plan is not None:  # the plan's own grip-site path, which goes around what the straight line goes through
+        with torch.no_grad():
+            pos = kin(torch.as_tensor(plan))[:, :3, 3].numpy()
+        length = max(length, float(np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum()))
+    n = int(np.clip(np.ceil(length / 0.02), 10, 50))  # waypoints about 2 cm apart
     lin = interpolate_poses(torch.from_numpy(T_start), torch.from_numpy(T_to), n + 1).numpy()[1:]  # [n, 4, 4]
     inits = warm_starts(lin)  # [B, n, 4, 4]
     B = len(inits)
     reach = solve_targets(kin, inits.reshape(-1, 4, 4), q_now)
     Q0 = reach.q.reshape(B, n, 7)
+    if plan is not None:
+        Q0 = torch.cat((torch.as_tensor(resample(plan, n))[None], Q0))
     boxes = scene_boxes(chk)
     autograd_kin = kinematics(str(chk.env.task.xml_file), analytical_grad=False)  # exact for every frame
     cost = TransitCost(autograd_kin, torch.as_tensor(q_now), torch.as_tensor(T_to), boxes, held_points(chk))
     Q, c = optimize(cost, Q0)
     return [np.concatenate([q_now[None], Q[b].numpy()]) for b in torch.argsort(c).tolist()]
+
+
+def resample(Q: np.ndarray, n: int) -> np.ndarray:
+    """[n, 7]: the path Q [M, 7] (states joined linearly in joint space) at k / n of its length, k = 1 .. n (its
+    start left out: the fixed q0; its end the last row)."""
+    seg = np.linalg.norm(np.diff(Q, axis=0), axis=-1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    at = s[-1] * np.arange(1, n + 1) / n
+    return np.stack([np.interp(at, s, Q[:, j]) for j in range(Q.shape[1])], axis=-1)
 
 
 def scene_boxes(chk: ConfigChecker) -> tuple[torch.Tensor, torch.Tensor]:
