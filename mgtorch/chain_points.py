@@ -24,7 +24,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from mgtorch.kinematics import PandaKinematics
+from mgtorch.kinematics import KinematicsError, PandaKinematics
 
 
 class _PointsFn(torch.autograd.Function):
@@ -72,7 +72,7 @@ class ChainPoints(nn.Module):
         names: tuple[str, ...] = kin.frame_names[1:]  # link0 is T_world_base itself
         unknown = [f for f in frames if f not in names]
         if unknown or len(frames) != len(local):
-            raise ValueError(f"ChainPoints needs one frame of {list(names)} per point; got {list(frames)} for "
+            raise KinematicsError(f"ChainPoints needs one frame of {list(names)} per point; got {list(frames)} for "
                              f"{len(local)} points")
         offsets, joint_of, axes, joint_frame = [], [], [], []
         joints = list(kin.chain.get_joint_parameter_names())
@@ -86,7 +86,7 @@ class ChainPoints(nn.Module):
             else:
                 joint_of.append(-1)
         if [joint_of[f] for f in joint_frame] != list(range(len(joints))):
-            raise ValueError(f"ChainPoints expects the chain's joints in order along its frames; got {joint_of}")
+            raise KinematicsError(f"ChainPoints expects the chain's joints in order along its frames; got {joint_of}")
         O = torch.stack(offsets)
         self.joint_of = tuple(joint_of)
         self.joint_frame = torch.tensor(joint_frame)
@@ -109,6 +109,6 @@ class ChainPoints(nn.Module):
 
     def forward(self, q: Tensor) -> Tensor:
         if q.shape[-1] != 7 or q.dtype != self.local.dtype:
-            raise ValueError(f"q must be [..., 7] {self.local.dtype}; got {tuple(q.shape)} {q.dtype}")
+            raise KinematicsError(f"q must be [..., 7] {self.local.dtype}; got {tuple(q.shape)} {q.dtype}")
         x = _PointsFn.apply(q.reshape(-1, 7), self)
         return x.reshape(*q.shape[:-1], len(self.local), 3)

@@ -110,7 +110,8 @@ def optimize_paths(kin, chk: ConfigChecker, q_now: np.ndarray, T_start: np.ndarr
     if plan is not None:
         Q0 = torch.cat((torch.as_tensor(resample(plan, n))[None], Q0))
     boxes = scene_boxes(chk)
-    autograd_kin = kinematics(str(chk.env.task.xml_file), analytical_grad=False)  # exact for every frame
+    # ChainPoints differentiates the cost itself; plain-autograd FK for the reference (bench.transit) on this cost
+    autograd_kin = kinematics(str(chk.env.task.xml_file), analytical_grad=False)
     cost = TransitCost(autograd_kin, torch.as_tensor(q_now), torch.as_tensor(T_to), boxes, held_points(chk))
     Q, c = optimize(cost, Q0)
     return [np.concatenate([q_now[None], Q[b].numpy()]) for b in torch.argsort(c).tolist()]
