@@ -15,6 +15,10 @@ One episode per demo, in numeric order (demo_2 before demo_10), one frame per co
                                          demo's last step
     task                                 the task's instruction (`Task.instruction`)
 
+A two-arm file (env_args type `mgtorch_bimanual`, docs/bimanual.md) has robot0's 23 state values then robot1's
+(observation.state [46], names "robot1_eef_pos.x", ...), the 14-D action of both arms (robot0's 7 then robot1's, named
+"robot0.dx", ..., "robot1.gripper") and robot_type "bimanual_franka_panda".
+
 fps is the file's control rate (`env_args`' control_hz, 20 Hz). Each feature's `names` list its components
 ("robot0_eef_pos.x", ...), and `meta/mgtorch.json` records the source file, its demo names in episode order and
 its `env_args`. The dataset is written under a hidden temporary name beside OUT_DIR and renamed into place when
@@ -41,21 +45,34 @@ import numpy as np
 from tqdm import tqdm
 
 from mgtorch.data.robomimic_io import PathLike, check_finite, list_demos, open_for_reading, validate_dataset
-from mgtorch.envs.registry import TASKS, get_task
+from mgtorch.envs.registry import lookup_task, recorded_task
 from mgtorch.errors import ConfigError, DatasetError, MGTorchError
 
 INSTALL_HINT = 'pip install -e ".[lerobot]" && pip install --no-deps lerobot==0.4.4 (README, Install notes)'
 IMAGE_SUFFIX = "_image"  # robomimic's camera observation keys: <camera>_image, uint8 (T, H, W, 3)
 ENV_STATE_KEY = "object"
-STATE_KEYS: dict[str, tuple[str, ...]] = {  # proprioception: obs key -> its components
-    "robot0_eef_pos": ("x", "y", "z"),
-    "robot0_eef_quat": ("qx", "qy", "qz", "qw"),
-    "robot0_gripper_qpos": ("left", "right"),
-    "robot0_joint_pos": tuple(f"joint{i}" for i in range(1, 8)),
-    "robot0_joint_vel": tuple(f"joint{i}" for i in range(1, 8)),
+ARM_STATE = {  # one arm's proprioception: obs key (after its robot<a>_ prefix) -> its components
+    "eef_pos": ("x", "y", "z"),
+    "eef_quat": ("qx", "qy", "qz", "qw"),
+    "gripper_qpos": ("left", "right"),
+    "joint_pos": tuple(f"joint{i}" for i in range(1, 8)),
+    "joint_vel": tuple(f"joint{i}" for i in range(1, 8)),
 }
-ACTION_NAMES = ("dx", "dy", "dz", "drx", "dry", "drz", "gripper")
-ROBOT_TYPE = "franka_panda"
+ACTION_NAMES = ("dx", "dy", "dz", "drx", "dry", "drz", "gripper")  # one arm's
+ROBOT_TYPES = {1: "franka_panda", 2: "bimanual_franka_panda"}  # by number of arms
+
+
+def state_keys(arms: int = 1) -> dict[str, tuple[str, ...]]:
+    """observation.state's obs keys -> their components, robot0's first."""
+    return {f"robot{a}_{key}": comps for a in range(arms) for key, comps in ARM_STATE.items()}
+
+
+def action_names(arms: int = 1) -> list[str]:
+    """The action's components: one arm's as they are, two arms' prefixed robot0. / robot1. (robot0's first)."""
+    return list(ACTION_NAMES) if arms == 1 else [f"robot{a}.{n}" for a in range(arms) for n in ACTION_NAMES]
+
+
+STATE_KEYS = state_keys(1)
 IMAGE_FORMATS = ("video", "png")
 SCALAR_FEATURES = ("next.reward", "next.success", "next.done")  # shape [1]: one number per frame
 
@@ -66,6 +83,7 @@ class SourceLayout:
 
     path: Path
     task: str
+    arms: int
     instruction: str
     fps: int
     demos: list[str]
@@ -84,15 +102,17 @@ def inspect_source(path: PathLike, fps: int | None = None) -> SourceLayout:
         env_args = json.loads(data.attrs["env_args"])
         demos = list_demos(path)
         first = data[demos[0]]["obs"]
-        missing = [k for k in (*STATE_KEYS, ENV_STATE_KEY) if k not in first]
         cameras = {k.removesuffix(IMAGE_SUFFIX): tuple(first[k].shape[1:]) for k in first
                    if k.endswith(IMAGE_SUFFIX) and first[k].dtype == np.uint8 and first[k].ndim == 4}
         env_state_dim = int(np.prod(first[ENV_STATE_KEY].shape[1:])) if ENV_STATE_KEY in first else 0
-    task = env_args.get("env_name")
-    if env_args.get("type") != "mgtorch" or task not in TASKS.names():
-        raise DatasetError(f"{path} was not written by mgtorch (env_args type {env_args.get('type')!r}, env_name "
-                           f"{task!r}); export files that generate.py or record_source_demos wrote, whose "
-                           f"env_args name a registered task ({TASKS.names()})")
+        recorded = recorded_task(env_args)
+        if recorded is None:
+            raise DatasetError(f"{path} was not written by mgtorch (env_args type {env_args.get('type')!r}, "
+                               f"env_name {env_args.get('env_name')!r}); export files that generate.py or "
+                               f"record_source_demos wrote, whose env_args name a registered task (type "
+                               f"'mgtorch', or 'mgtorch_bimanual' for a two-arm task)")
+        task, arms = recorded
+        missing = [k for k in (*state_keys(arms), ENV_STATE_KEY) if k not in first]
     if missing:
         raise DatasetError(f"{path}:{demos[0]} has no observation(s) {missing}; regenerate it with mgtorch "
                            f"(python generate.py) so that it carries the full low-dim observation")
@@ -102,20 +122,21 @@ def inspect_source(path: PathLike, fps: int | None = None) -> SourceLayout:
             raise DatasetError(f"{path}: env_args records no control rate (env_kwargs.control_hz); pass --fps")
     elif fps <= 0:
         raise ConfigError(f"--fps must be > 0, got {fps}")
-    task_cls = get_task(task)
-    return SourceLayout(path=path, task=task, instruction=task_cls.instruction or task.replace("_", " "), fps=fps,
+    instruction = lookup_task(task).instruction
+    return SourceLayout(path=path, task=task, arms=arms, instruction=instruction or task.replace("_", " "), fps=fps,
                         demos=demos, env_state_dim=env_state_dim, cameras=cameras, env_args=env_args)
 
 
 def lerobot_features(layout: SourceLayout, images: str = "video") -> dict[str, dict[str, Any]]:
     """The LeRobotDataset features of an export (lerobot's `features` dict: dtype, shape, names); camera frames
     as `images` says: "video" (lerobot's "video" dtype, AV1 MP4 files) or "png" (its "image" dtype, lossless)."""
-    state_names = [f"{key}.{c}" for key, comps in STATE_KEYS.items() for c in comps]
+    state_names = [f"{key}.{c}" for key, comps in state_keys(layout.arms).items() for c in comps]
+    actions = action_names(layout.arms)
     features: dict[str, dict[str, Any]] = {
         "observation.state": {"dtype": "float32", "shape": (len(state_names),), "names": state_names},
         "observation.environment_state": {"dtype": "float32", "shape": (layout.env_state_dim,),
                                           "names": [f"{ENV_STATE_KEY}.{i}" for i in range(layout.env_state_dim)]},
-        "action": {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": list(ACTION_NAMES)},
+        "action": {"dtype": "float32", "shape": (len(actions),), "names": actions},
         "next.reward": {"dtype": "float32", "shape": (1,), "names": None},
         "next.success": {"dtype": "bool", "shape": (1,), "names": None},
         "next.done": {"dtype": "bool", "shape": (1,), "names": None},
@@ -131,13 +152,14 @@ def episode_frames(group: h5py.Group, layout: SourceLayout) -> dict[str, np.ndar
     layout: every demo must hold the same observations as the first."""
     where = f"{layout.path}:{group.name}"
     obs = group["obs"]
-    keys = [*STATE_KEYS, ENV_STATE_KEY, *(c + IMAGE_SUFFIX for c in layout.cameras)]
+    state = state_keys(layout.arms)
+    keys = [*state, ENV_STATE_KEY, *(c + IMAGE_SUFFIX for c in layout.cameras)]
     if missing := [k for k in keys if k not in obs]:
         raise DatasetError(f"{where} lacks obs {missing} that {layout.demos[0]} has; every demo of a file must "
                            f"carry the same observations, regenerate this one")
     T = int(group.attrs["num_samples"])
     frames: dict[str, np.ndarray] = {
-        "observation.state": np.concatenate([obs[k][()].reshape(T, -1) for k in STATE_KEYS], axis=1),
+        "observation.state": np.concatenate([obs[k][()].reshape(T, -1) for k in state], axis=1),
         "observation.environment_state": obs[ENV_STATE_KEY][()].reshape(T, -1),
         "action": group["actions"][()],
     }
@@ -153,11 +175,13 @@ def episode_frames(group: h5py.Group, layout: SourceLayout) -> dict[str, np.ndar
     for key in ("observation.state", "observation.environment_state", "action", "next.reward"):
         check_finite(frames[key], f"{where} {key}", "repair or drop this demo before exporting it")
         frames[key] = frames[key].astype(np.float32)
+    action_dim = len(ACTION_NAMES) * layout.arms
     if frames["observation.environment_state"].shape[1] != layout.env_state_dim \
-            or frames["action"].shape[1] != len(ACTION_NAMES):
+            or frames["action"].shape[1] != action_dim:
         raise DatasetError(f"{where}: object [{frames['observation.environment_state'].shape[1]}] and actions "
-                           f"[{frames['action'].shape[1]}] differ from {layout.demos[0]}'s "
-                           f"[{layout.env_state_dim}] and [7]; export one task's file at a time")
+                           f"[{frames['action'].shape[1]}] differ from {layout.demos[0]}'s object "
+                           f"[{layout.env_state_dim}] and task {layout.task}'s actions [{action_dim}]; export one "
+                           f"task's file at a time")
     for camera in layout.cameras:
         frames[f"observation.images.{camera}"] = obs[camera + IMAGE_SUFFIX][()]
     return frames
@@ -191,7 +215,7 @@ def export_lerobot(src: PathLike, out_dir: PathLike, repo_id: str | None = None,
         root = staging / "dataset"
         dataset = LeRobotDataset.create(
             repo_id or f"local/{out_dir.name}", fps=layout.fps, features=lerobot_features(layout, images),
-            root=root, robot_type=ROBOT_TYPE, use_videos=images == "video", video_backend="pyav",
+            root=root, robot_type=ROBOT_TYPES[layout.arms], use_videos=images == "video", video_backend="pyav",
             image_writer_threads=4 if layout.cameras else 0)
         with _quiet_datasets(), open_for_reading(layout.path) as f:
             for name in tqdm(layout.demos, desc=f"LeRobot export {layout.task}", unit="demo", disable=not progress):

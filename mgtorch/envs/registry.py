@@ -64,5 +64,20 @@ def lookup_task(name: str, variant: str | None = None) -> Task:
     return get_bimanual_task(name, variant) if is_bimanual(name) else get_task(name, variant)
 
 
+def recorded_task(env_args: dict) -> tuple[str, int] | None:
+    """(task, number of arms) of the registered task a file's ``env_args`` name: type ``mgtorch`` with a
+    single-arm task (1) or ``mgtorch_bimanual`` with a two-arm one (2); None for any other record."""
+    from mgtorch.envs.bimanual.registry import is_bimanual
+
+    name, kind = env_args.get("env_name"), env_args.get("type")
+    if not isinstance(name, str):
+        return None
+    if kind == "mgtorch" and name in TASKS:
+        return name, 1
+    if kind == "mgtorch_bimanual" and is_bimanual(name):
+        return name, 2
+    return None
+
+
 def task_names() -> list[str]:
     return TASKS.names()

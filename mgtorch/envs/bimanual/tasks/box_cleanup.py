@@ -29,6 +29,7 @@ RANGES = {"D0": (0.0, 0.03), "D1": (0.03, 0.08)}  # variant -> (box shift half-r
 
 class TwoArmBoxCleanup(BimanualTask):
     name = "two_arm_box_cleanup"
+    instruction = "Pick up the cube on each side, one arm each, and drop both cubes into the box between them."
     xml_file = Path(__file__).with_name("box_cleanup.xml")
     objects = ("cube0", "cube1", "box")
     variants = ("D0", "D1")

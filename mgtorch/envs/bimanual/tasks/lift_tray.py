@@ -30,6 +30,7 @@ MAX_TILT = np.deg2rad(10.0)
 
 class TwoArmLiftTray(BimanualTask):
     name = "two_arm_lift_tray"
+    instruction = "Grasp the tray by its two handles, one arm on each, and lift it level."
     xml_file = Path(__file__).with_name("lift_tray.xml")
     objects = ("tray",)
     variants = ("D0", "D1")

@@ -37,6 +37,8 @@ BAR_YAW = 0.2
 
 class TwoArmTransport(BimanualTask):
     name = "two_arm_transport"
+    instruction = ("Lift the bar out of the first bin, hand it over to the other arm above the middle of the "
+                   "table and put it into the second bin.")
     xml_file = Path(__file__).with_name("transport.xml")
     objects = ("bar", "bin0", "bin1")
     variants = ("D0", "D1")
