@@ -2,8 +2,8 @@
 
 Each is the low-dim policy of the same family with an :class:`~models.vision.ImageObsEncoder` in front: one
 ResNet-18 + spatial-softmax encoder per camera, features concatenated after the normalised proprioception (eef
-position, eef quaternion, gripper joints). The networks, heads, losses and samplers are those of
-``models/bc_rnn.py`` and ``models/diffusion.py``.
+position, eef quaternion, gripper joints of every arm of the task: ``Task.proprio_keys``). The networks, heads,
+losses and samplers are those of ``models/bc_rnn.py`` and ``models/diffusion.py``.
 
 - ``bc_rnn_image`` (robomimic's image BC-RNN, as MimicGen trains it): BatchNorm ResNet-18, pixels in [0, 1],
   LSTM 2 x 1000, GMM 5 modes, Adam 1e-4, sequences of 10 (batch 16: conf/policy/bc_rnn_image.yaml).
@@ -26,7 +26,6 @@ from models.diffusion import DiffusionConfig, DiffusionPolicy
 from models.vision import PIXEL_RANGES, TRUNK_NORMS, ImageObsEncoder
 
 DEFAULT_CAMERAS = ("agentview", "robot0_eye_in_hand")
-PROPRIO_KEYS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
 CROP_RATIO = 76 / 84  # robomimic's and Diffusion Policy's crop of 84 x 84 frames
 
 
@@ -46,7 +45,9 @@ class VisionConfig:
     cameras: tuple[str, ...] = DEFAULT_CAMERAS
     image_size: int = 0  # H = W of the frames; 0: the dataset's (set by the trainer)
     crop_size: int = 0  # 0: round(image_size * 76 / 84)
-    obs_keys: tuple[str, ...] = PROPRIO_KEYS  # the low-dim keys beside the images
+    # the low-dim keys beside the images; (): the task's proprioception (Task.proprio_keys: every arm's eef position,
+    # eef quaternion and gripper joints), which the trainer writes here before training
+    obs_keys: tuple[str, ...] = ()
     trunk_norm: str = "batch"  # batch | group (every BatchNorm -> GroupNorm(C // 16, C))
     pixel_range: str = "unit"  # unit: [0, 1] | symmetric: [-1, 1]
     num_kp: int = 32
@@ -55,7 +56,6 @@ class VisionConfig:
     def __post_init__(self) -> None:
         super().__post_init__()  # type: ignore[misc]  # the low-dim config after this mixin in the bases
         _check_names(self, "cameras")
-        _check_names(self, "obs_keys")
         check_int(self, "image_size", low=0)
         check_int(self, "crop_size", low=0)
         if self.image_size and self.crop_size > self.image_size:

@@ -179,3 +179,37 @@ def test_cli_trains_and_re_evaluates_a_two_arm_checkpoint(generated: Path, tmp_p
 
         video = Path(result["videos"]) / "best_ep0_fail.mp4"
         assert len(list(imageio.get_reader(video, format="FFMPEG").iter_data())) == 6  # the reset and 5 steps
+
+
+@pytest.mark.skipif(not offscreen_available()[0], reason="no offscreen GL here to render the camera frames")
+@pytest.mark.parametrize("name", ["bc_rnn_image", "diffusion_image"])
+def test_image_policies_read_both_arms_proprioception_by_default(generated: Path, tmp_path: Path, name: str) -> None:
+    """No obs_keys given: an image policy on a two-arm task reads both arms' eef pose and gripper (18 values, the
+    task's proprio_keys) beside its cameras, in training windows and in the checkpoint's config."""
+    from mgtorch.envs.bimanual.task import TWO_ARM_PROPRIO_KEYS
+    from mgtorch.training.image_dataset import policy_dataset
+    from mgtorch.training.trainer import with_task_obs_keys
+    from models.registry import make_policy
+    from tests.image_files import with_camera_frames
+
+    images = with_camera_frames(generated, tmp_path / "img.hdf5", cameras=("agentview", "robot1_eye_in_hand"),
+                                size=40, demos=1, steps=12)
+    small = {"bc_rnn_image": {"rnn_hidden_dim": 16, "seq_len": 2},
+             "diffusion_image": {"down_dims": [16, 32], "diffusion_step_embed_dim": 16, "horizon": 8,
+                                 "n_action_steps": 4}}[name]
+    asked = make_config(name, {**small, "image_size": 40, "cameras": ["agentview", "robot1_eye_in_hand"]})
+    assert asked.obs_keys == ()
+    pcfg = with_task_obs_keys(asked, TASK)
+    assert pcfg.obs_keys == TWO_ARM_PROPRIO_KEYS and TWO_ARM_PROPRIO_KEYS[3] == "robot1_eef_pos"
+    ds = policy_dataset(images, pcfg, "all")
+    assert ds.obs_keys == policy_dataset(images, asked, "all").obs_keys == TWO_ARM_PROPRIO_KEYS
+    assert ds.obs_dim == 2 * (3 + 4 + 2) and ds.action_dim == 14
+    policy = make_policy(name, pcfg, ds.obs_dim, ds.action_dim)
+    assert policy.obs_encoder.low_dim == 18  # the proprioception width ahead of the camera features
+    with h5py.File(images) as f:
+        want = np.concatenate([f[f"data/demo_0/obs/{k}"][()] for k in TWO_ARM_PROPRIO_KEYS], axis=1)
+    batch = ds.batch([ds.index.index((0, 3))])  # the window from step 3 of demo_0
+    window = batch["obs"][0].numpy()
+    np.testing.assert_allclose(window, want[3:3 + len(window)], rtol=1e-6)
+    policy.fit_normalizers(*ds.all_steps())
+    assert torch.isfinite(policy.compute_loss(batch)["loss"])

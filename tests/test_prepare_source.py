@@ -94,3 +94,13 @@ def test_cli_prints_one_error_line(tmp_path: Path, capsys: pytest.CaptureFixture
     assert main([str(tmp_path / "missing.hdf5"), str(tmp_path / "out.hdf5"), "--task", "stack"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and "missing.hdf5 not found" in err[0]
+
+
+@pytest.mark.parametrize("task", ["two_arm_lift_tray", "stack"])
+def test_two_arm_demos_are_refused_naming_where_two_arm_sources_come_from(tray_source: Path, tmp_path: Path,
+                                                                          task: str) -> None:
+    two_arm = strip(tray_source, tmp_path / "tray.hdf5", ("datagen_info",))  # env_args of type mgtorch_bimanual
+    with pytest.raises(ConfigError, match=r"tray\.hdf5: prepare_source imports single-arm demos only.*"
+                                          r"python generate\.py task=<two-arm task>"):
+        prepare_source(two_arm, tmp_path / "out.hdf5", task, progress=False)
+    assert not list(tmp_path.glob("out.hdf5*"))

@@ -34,10 +34,17 @@ import numpy as np
 from tqdm import tqdm
 
 from mgtorch.datagen.source import load_source_demos
+from mgtorch.envs.bimanual.registry import is_bimanual
 from mgtorch.envs.base import STATE_SPEC, ManipulationEnv
 from mgtorch.envs.registry import get_task, task_names
 from mgtorch.errors import ConfigError, DatasetError, MGTorchError
 from mgtorch.geometry_np import make_pose
+
+
+# each arm's datagen_info (eef_pose [T, 2, 4, 4], gripper_action [T, 2]) is not rebuilt from states here
+TWO_ARM = ("prepare_source imports single-arm demos only (--task one of the single-arm tasks); two-arm source demos "
+           "are recorded with their datagen_info by `python generate.py task=<two-arm task>` (it records them when "
+           "the source file is missing) or mgtorch.demos.bimanual.record_bimanual_sources")
 
 
 def _restore(env: ManipulationEnv, state: np.ndarray, first: bool) -> None:
@@ -87,9 +94,11 @@ def _rewards(env: ManipulationEnv, states: np.ndarray, actions: np.ndarray) -> n
 
 def _environment(data: h5py.Group, path: Path, task: str, variant: str) -> ManipulationEnv:
     """The environment the demos were recorded in: from env_args when mgtorch wrote them (controller settings
-    included), else the task's defaults."""
-    get_task(task, variant)  # an unknown task or variant fails here, naming the known ones
+    included), else the task's defaults. Two-arm demos are refused (TWO_ARM)."""
     env_args = json.loads(data.attrs["env_args"]) if "env_args" in data.attrs else {}
+    if is_bimanual(task) or env_args.get("type") == "mgtorch_bimanual":
+        raise ConfigError(f"{path}: {TWO_ARM}")
+    get_task(task, variant)  # an unknown task or variant fails here, naming the known ones
     if env_args.get("type") == "mgtorch":
         if env_args.get("env_name") != task:
             raise ConfigError(f"{path} was recorded in task {env_args.get('env_name')!r}, not {task!r}; pass "

@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 
 from mgtorch import reporting
-from mgtorch.envs.registry import get_task
+from mgtorch.envs.registry import lookup_task
 from mgtorch.errors import UnknownNameError
 from mgtorch.reporting import differing_fields, find_json, grouped_bars, markdown_table, report_main, write_tables
 
@@ -55,7 +55,7 @@ def _published_rate(row: dict) -> float | str:
     if row["adapt"] != "transform" or row["perturb"] not in ("none", ""):
         return ""
     try:
-        return get_task(str(row["task"])).mimicgen_rates.get(str(row["variant"]), "")
+        return lookup_task(str(row["task"])).mimicgen_rates.get(str(row["variant"]), "")
     except UnknownNameError:  # a run of a task this install does not have
         return ""
 

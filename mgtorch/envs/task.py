@@ -37,6 +37,7 @@ class SubtaskSpec:
 
 # the low-dim observation keys a policy reads by default (robomimic's low-dim set; each task may declare its own)
 LOW_DIM_OBS_KEYS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object")
+PROPRIO_KEYS = LOW_DIM_OBS_KEYS[:3]  # the arm's own state: what an image policy reads beside its cameras
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,7 @@ class Task(ABC):
     subtasks: tuple[SubtaskSpec, ...] = ()
     horizon: int = 400  # control steps per episode for rollouts
     obs_keys: tuple[str, ...] = LOW_DIM_OBS_KEYS  # what a low-dim policy reads by default, in this order
+    proprio_keys: tuple[str, ...] = PROPRIO_KEYS  # what an image policy reads beside its cameras by default
     table_z: float = 0.8  # height of the table top (m): robosuite's 0.80, or 0.82 in its pegs arena
     perturb_object: str = ""  # the object `perturb=dynamic` moves (the first subtask's reference object)
     # object -> n: the object looks (and is grasped) the same after turning by 2 pi / n about its own z axis

@@ -20,7 +20,7 @@ from mgtorch.data.robomimic_io import (
     read_masks,
 )
 from mgtorch.envs.registry import lookup_task
-from mgtorch.envs.task import LOW_DIM_OBS_KEYS
+from mgtorch.envs.task import LOW_DIM_OBS_KEYS, PROPRIO_KEYS
 from mgtorch.errors import DatasetError, UnknownNameError
 from mgtorch.training.actions import DELTA_DIM, absolute_actions, check_action_space
 
@@ -33,6 +33,21 @@ def task_obs_keys(task: str) -> tuple[str, ...]:
     arms' eef pose and gripper, then ``object``). An unknown task is an UnknownNameError naming the registered
     ones."""
     return tuple(lookup_task(task).obs_keys)
+
+
+def task_proprio_keys(task: str) -> tuple[str, ...]:
+    """The low-dim keys an image policy reads beside its cameras by default in ``task``: its
+    ``Task.proprio_keys`` (every arm's eef position, eef quaternion and gripper joints, robot0's first)."""
+    return tuple(lookup_task(task).proprio_keys)
+
+
+def file_obs_keys(path: str | os.PathLike[str], proprio: bool = False) -> tuple[str, ...]:
+    """The default keys of the file's task (:func:`task_obs_keys`, or with ``proprio`` an image policy's
+    :func:`task_proprio_keys`); a file of no registered task: the single-arm ones."""
+    task = file_task(read_env_args(path))
+    if task is None:
+        return PROPRIO_KEYS if proprio else DEFAULT_OBS_KEYS
+    return task_proprio_keys(task) if proprio else task_obs_keys(task)
 
 
 def file_task(env_args: dict) -> str | None:
@@ -103,8 +118,7 @@ class SequenceDataset(Dataset):
         if split not in ("train", "valid", "all"):
             raise DatasetError(f"split must be train, valid or all, got {split!r}")
         if obs_keys is None:
-            task = file_task(read_env_args(path))
-            obs_keys = task_obs_keys(task) if task is not None else DEFAULT_OBS_KEYS
+            obs_keys = file_obs_keys(path)
         self.path, self.obs_keys, self.seq_len = path, tuple(obs_keys), int(seq_len)
         self.pad_before, self.pad_after = int(pad_before), int(pad_after)
         # the obs keys it uses only: camera frames and next_obs stay on disk

@@ -92,7 +92,8 @@ def run_rollouts(policy: PolicyBase, envs: list[ManipulationEnv], episodes: int,
         if not ok:
             print(f"[mgtorch] videos skipped: no offscreen rendering here ({why})")
             videos = 0
-    obs_keys = tuple(obs_keys or getattr(policy.cfg, "obs_keys", ()) or envs[0].task.obs_keys)
+    task_keys = envs[0].task.proprio_keys if getattr(policy.cfg, "cameras", ()) else envs[0].task.obs_keys
+    obs_keys = tuple(obs_keys or getattr(policy.cfg, "obs_keys", ()) or task_keys)
     action_space = policy.cfg.action_space
     width = action_width(action_space, len(controllers(envs[0])))
     if policy.action_dim != width:

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from mgtorch.data.robomimic_io import open_for_reading
 from mgtorch.errors import DatasetError
-from mgtorch.training.dataset import SequenceDataset
+from mgtorch.training.dataset import SequenceDataset, file_obs_keys
 
 DEFAULT_IMAGE_MEMORY_GB = 8.0
 
@@ -115,14 +115,16 @@ def _check_frames(ds: h5py.Dataset, where: str, length: int, shape: tuple[int, i
 
 def policy_dataset(path: str | os.PathLike[str], pcfg: Any, split: str, memory_gb: float = DEFAULT_IMAGE_MEMORY_GB,
                    progress: bool = False) -> SequenceDataset:
-    """The windows policy config ``pcfg`` trains on: its window, action space and obs keys, and for an image
-    policy (a config with ``cameras``) its cameras' frames."""
+    """The windows policy config ``pcfg`` trains on: its window, action space and obs keys (none: the file's
+    task's), and for an image policy (a config with ``cameras``) its cameras' frames and by default the task's
+    proprioception (``Task.proprio_keys``, both arms' on a two-arm task)."""
     windows = {"seq_len": pcfg.seq_len, "pad_before": pcfg.pad_before, "pad_after": pcfg.pad_after,
                "action_space": pcfg.action_space, "obs_keys": getattr(pcfg, "obs_keys", ()) or None,
                "split": split}
     cameras = getattr(pcfg, "cameras", ())
     if not cameras:
         return SequenceDataset(path, **windows)
+    windows["obs_keys"] = windows["obs_keys"] or file_obs_keys(path, proprio=True)
     return ImageSequenceDataset(path, cameras, pcfg.n_obs_steps, memory_gb, progress, **windows)
 
 

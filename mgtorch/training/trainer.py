@@ -24,7 +24,7 @@ from mgtorch.envs.config import TaskConfig
 from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.mujoco_log import LOG_NAME, mujoco_warnings_to
 from mgtorch.runs import RunInterrupted, claim_run_dir, generated_dir, training_dir, write_json
-from mgtorch.training.dataset import SequenceDataset, file_task, split_demos, task_obs_keys
+from mgtorch.training.dataset import SequenceDataset, file_task, split_demos, task_obs_keys, task_proprio_keys
 from mgtorch.training.evaluation import EVAL_SCENE_SEED, evaluate, to_device, validation_loss, validation_windows
 from mgtorch.training.image_dataset import DEFAULT_IMAGE_MEMORY_GB, policy_dataset, with_image_size
 from mgtorch.training.metrics import WANDB_MODES, MetricLog, start_wandb
@@ -168,8 +168,12 @@ def check_data_fits_task(path: Path, task: str) -> None:
 
 
 def with_task_obs_keys(pcfg: Any, task: str) -> Any:
-    """``pcfg`` with its ``obs_keys`` set to ``task``'s default where it names none (image policies name theirs)."""
-    return pcfg if pcfg.obs_keys else dataclasses.replace(pcfg, obs_keys=task_obs_keys(task))
+    """``pcfg`` with its ``obs_keys`` set to ``task``'s default where it names none: ``Task.obs_keys`` for a
+    low-dim policy, ``Task.proprio_keys`` for an image policy (a config with ``cameras``)."""
+    if pcfg.obs_keys:
+        return pcfg
+    keys = task_proprio_keys(task) if getattr(pcfg, "cameras", ()) else task_obs_keys(task)
+    return dataclasses.replace(pcfg, obs_keys=keys)
 
 
 # Stack D0, diffusion on demos that end at the first success: 8 actions per chunk held up, 4 collapsed
@@ -243,6 +247,10 @@ def _train(cfg: TrainConfig, out: Path, device: torch.device, precision: str, th
     pcfg = make_config(cfg.policy.name, dict(cfg.policy.overrides))
     asked_obs_keys = pcfg.obs_keys
     pcfg = with_task_obs_keys(pcfg, cfg.task.name)  # so the checkpoint names the keys it reads
+    if getattr(pcfg, "cameras", ()):
+        # image runs have always recorded the keys they read (robot0's before the task's default existed), so a
+        # single-arm image run resumes with the settings it recorded
+        asked_obs_keys = pcfg.obs_keys
     dataset = policy_dataset(cfg.data_path(), pcfg, "train", cfg.data.image_memory_gb, cfg.progress)
     pcfg = with_image_size(pcfg, dataset)  # an image policy's image_size 0: the file's frames
     budget_left = cfg.data.image_memory_gb - getattr(dataset, "frame_bytes", 0) / 1e9

@@ -18,9 +18,9 @@ from mgtorch.errors import ConfigError
 
 SUBTASK_TYPES = ("parallel", "coordination", "sequential")
 NUM_ARMS = 2
-# both arms' proprioception as robosuite names it, then the task's object state
-TWO_ARM_OBS_KEYS = tuple(f"robot{a}_{k}" for a in range(NUM_ARMS) for k in ("eef_pos", "eef_quat", "gripper_qpos")
-                         ) + ("object",)
+# both arms' proprioception as robosuite names it (robot0's first), then the task's object state
+TWO_ARM_PROPRIO_KEYS = tuple(f"robot{a}_{k}" for a in range(NUM_ARMS) for k in ("eef_pos", "eef_quat", "gripper_qpos"))
+TWO_ARM_OBS_KEYS = (*TWO_ARM_PROPRIO_KEYS, "object")
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,7 @@ class BimanualTask(Task):
 
     arm_subtasks: tuple[tuple[ArmSubtask, ...], tuple[ArmSubtask, ...]] = ((), ())
     obs_keys = TWO_ARM_OBS_KEYS
+    proprio_keys = TWO_ARM_PROPRIO_KEYS
 
     def check_subtasks(self) -> None:
         """ConfigError unless the declared types are consistent (see the module docstring)."""
