@@ -24,7 +24,8 @@ import mujoco
 import numpy as np
 
 from mgtorch.demos.scripted import get_script
-from mgtorch.envs.base import STATE_SPEC, ManipulationEnv, make_env
+from mgtorch.envs.base import STATE_SPEC, ManipulationEnv
+from mgtorch.envs.factory import make_env
 
 CHUNK = 200  # control steps between returns to the start state (keeps the random walk near home)
 clock = time.perf_counter

@@ -1,5 +1,5 @@
 """A two-node Ray cluster on this machine for the tests: `ray start --head` plus a second `ray start --address`,
-one CPU each, in a temporary folder; torn down (both process sessions, by id) even when a test fails."""
+one CPU each, in a temporary folder; torn down (both nodes' process groups, by id) even when a test fails."""
 
 from __future__ import annotations
 
@@ -22,8 +22,8 @@ RAY_ENV = {"RAY_AUTH_MODE": "disabled"}
 
 
 def _start(args: list[str], env: dict[str, str], log: Path) -> tuple[int, str]:
-    """Run `ray start ARGS` in a session of its own; (its session id, its output). The node's processes stay in
-    that session after `ray start` returns, so killing the session's group stops exactly this node."""
+    """Run `ray start ARGS` as the leader of a new process group; (its group id, its output). The node's processes
+    stay in that group after `ray start` returns, so killing the group stops exactly this node."""
     with open(log, "w") as out:
         proc = subprocess.Popen([str(RAY), "start", "--num-cpus=1", "--disable-usage-stats", *args], env=env,
                                 stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
@@ -35,21 +35,21 @@ def _start(args: list[str], env: dict[str, str], log: Path) -> tuple[int, str]:
     return proc.pid, text
 
 
-def _stop(session: int, grace_s: float = 2.0) -> None:
-    """SIGTERM to the session's process group, then SIGKILL to whatever is left after grace_s (0: SIGKILL now)."""
+def _stop(group: int, grace_s: float = 2.0) -> None:
+    """SIGTERM to the process group, then SIGKILL to whatever is left after grace_s (0: SIGKILL now)."""
     try:
-        os.killpg(session, signal.SIGTERM if grace_s > 0 else signal.SIGKILL)
+        os.killpg(group, signal.SIGTERM if grace_s > 0 else signal.SIGKILL)
     except ProcessLookupError:
         return
     deadline = time.monotonic() + grace_s
     while time.monotonic() < deadline:
         try:
-            os.killpg(session, 0)
+            os.killpg(group, 0)
         except ProcessLookupError:
             return
         time.sleep(0.2)
     try:
-        os.killpg(session, signal.SIGKILL)
+        os.killpg(group, signal.SIGKILL)
     except ProcessLookupError:
         pass
 
@@ -57,29 +57,29 @@ def _stop(session: int, grace_s: float = 2.0) -> None:
 @dataclass
 class LocalCluster:
     address: str  # host:port of the head
-    sessions: list[int]  # process sessions: the head's, the second node's
+    groups: list[int]  # process groups: the head's, the second node's
 
     def kill_second_node(self) -> None:
         """SIGKILL every process of the second node (its raylet, object store and workers) at once."""
-        _stop(self.sessions[1], grace_s=0.0)
+        _stop(self.groups[1], grace_s=0.0)
 
 
 @contextmanager
 def local_cluster(tmp: Path) -> Iterator[LocalCluster]:
     """A head node and a second node, both on this machine, one CPU each."""
     env = {**os.environ, "PYTHONPATH": str(REPO), "RAY_USAGE_STATS_ENABLED": "0", **RAY_ENV}
-    sessions: list[int] = []
+    groups: list[int] = []
     try:
         head, text = _start(["--head", "--port=0", f"--temp-dir={tmp}", "--include-dashboard=false"], env,
                             tmp / "head.log")
-        sessions.append(head)
+        groups.append(head)
         m = re.search(r"ray start --address='([^']+)'", text)
         if m is None:
             raise RuntimeError(f"no address in `ray start --head`'s output:\n{text[-2000:]}")
         address = m.group(1)
         node, _ = _start([f"--address={address}"], env, tmp / "node.log")
-        sessions.append(node)
-        yield LocalCluster(address, sessions)
+        groups.append(node)
+        yield LocalCluster(address, groups)
     finally:
-        for s in reversed(sessions):
+        for s in reversed(groups):
             _stop(s)

@@ -16,10 +16,10 @@ import torch
 from mgtorch.datagen.config import GenerateConfig
 from mgtorch.datagen.runner import attempt_seed, run_generation
 from mgtorch.demos.bimanual import record_bimanual_sources
-from mgtorch.envs.base import make_env
 from mgtorch.envs.bimanual.env import BimanualEnv
 from mgtorch.envs.bimanual.task import TWO_ARM_OBS_KEYS
 from mgtorch.envs.config import TaskConfig
+from mgtorch.envs.factory import make_env
 from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.render import offscreen_available
 from mgtorch.training.dataset import SequenceDataset

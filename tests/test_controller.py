@@ -14,8 +14,9 @@ import pytest
 import torch
 
 from mgtorch import geometry as g
-from mgtorch.envs.base import ManipulationEnv, make_env
+from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.controller import ControllerConfig
+from mgtorch.envs.factory import make_env
 from mgtorch.errors import ConfigError
 
 POS_TOL, ROT_TOL = 0.005, 0.05  # m, rad: what the controller promises (controller.py docstring)

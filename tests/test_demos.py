@@ -18,7 +18,7 @@ import torch
 from mgtorch import geometry as g
 from mgtorch.demos.record import EpisodeRecorder, RecordStats, SuccessHold, record_source_demos, run_actions
 from mgtorch.demos.scripted import get_script
-from mgtorch.envs.base import make_env
+from mgtorch.envs.factory import make_env
 from mgtorch.errors import ConfigError, SimulationError, UnknownNameError
 
 TASKS = ("stack", "square")

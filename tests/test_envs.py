@@ -13,7 +13,8 @@ import pytest
 import torch
 
 from mgtorch import geometry as g
-from mgtorch.envs.base import ManipulationEnv, make_env
+from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.factory import make_env
 from mgtorch.envs.registry import get_task, task_names
 from mgtorch.errors import ConfigError, UnknownNameError
 from tests.layouts import OBJECT_OBS

@@ -7,7 +7,7 @@ import pytest
 
 from mgtorch.demos.record import run_actions
 from mgtorch.demos.scripted import get_script
-from mgtorch.envs.base import make_env
+from mgtorch.envs.factory import make_env
 from tests.layouts import OBJECT_OBS
 
 

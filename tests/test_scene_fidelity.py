@@ -10,7 +10,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from mgtorch.envs.base import ARM_JOINTS, Q_HOME, make_env
+from mgtorch.envs.base import ARM_JOINTS, Q_HOME
+from mgtorch.envs.factory import make_env
 
 TORQUE_LIMITS = np.array([87.0] * 4 + [12.0] * 3)  # N m, Franka's datasheet
 SPEED_LIMITS = np.array([2.175] * 4 + [2.61] * 3)  # rad/s

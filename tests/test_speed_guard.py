@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from mgtorch.datagen.validity import SPEED_LIMITS, PhysicalValidity, ValidityProbe
-from mgtorch.envs.base import ManipulationEnv, make_env
+from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.controller import JOINT_SPEED_LIMITS, ControllerConfig
+from mgtorch.envs.factory import make_env
 from mgtorch.errors import ConfigError
 from mgtorch.geometry_np import axis_angle_to_matrix
 

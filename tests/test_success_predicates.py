@@ -6,7 +6,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from mgtorch.envs.base import ManipulationEnv, make_env
+from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.factory import make_env
 from tests.layouts import place_body
 
 TABLE_Z = 0.8  # Stack's table top; Square's is 0.82 (env.task.table_z)

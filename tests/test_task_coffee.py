@@ -15,8 +15,9 @@ import torch
 from mgtorch.datagen.config import DatagenConfig, GenerateConfig
 from mgtorch.datagen.runner import run_generation
 from mgtorch.demos.record import record_source_demos
-from mgtorch.envs.base import ManipulationEnv, make_env
+from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.config import TaskConfig
+from mgtorch.envs.factory import make_env
 from mgtorch.envs.tasks.coffee import HINGE, hinge_angle
 
 POD_HALF_HEIGHT = 0.0231

@@ -18,8 +18,9 @@ import torch
 from mgtorch.datagen.config import GenerateConfig
 from mgtorch.datagen.runner import run_generation
 from mgtorch.demos.record import RecordStats, record_source_demos
-from mgtorch.envs.base import ManipulationEnv, make_env
+from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.config import TaskConfig
+from mgtorch.envs.factory import make_env
 from mgtorch.envs.tasks.stack_three import StackThree
 
 TABLE_Z = 0.8

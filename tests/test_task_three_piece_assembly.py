@@ -19,8 +19,9 @@ from mgtorch.datagen.config import DatagenConfig, GenerateConfig
 from mgtorch.datagen.runner import run_generation
 from mgtorch.demos.record import record_source_demos, run_actions
 from mgtorch.demos.scripted import get_script
-from mgtorch.envs.base import ManipulationEnv, make_env
+from mgtorch.envs.base import ManipulationEnv
 from mgtorch.envs.config import TaskConfig
+from mgtorch.envs.factory import make_env
 from mgtorch.envs.tasks.stack import place_free_body
 from mgtorch.geometry_np import heading
 

@@ -1,6 +1,6 @@
 """The manipulation environment: one torque-driven Panda, a task's objects, 20 Hz control over 500 Hz physics.
 
-    env = make_env("stack", variant="D0")          # make_env("two_arm_lift_tray"): the two-arm BimanualEnv
+    env = make_env("stack", variant="D0")   # mgtorch/envs/factory.py; "two_arm_lift_tray": the two-arm BimanualEnv
     obs = env.reset(seed=0)
     obs, reward, done, info = env.step(action)      # action [7] in [-1, 1]: delta pose + gripper
 
@@ -393,12 +393,3 @@ class ManipulationEnv:
             self.renderer.close()
             self.renderer = None
 
-
-def make_env(task: str = "stack", variant: str = "D0", **kwargs: object) -> ManipulationEnv:
-    """Build the environment of a registered task: a `BimanualEnv` for a two-arm task (its own registry,
-    mgtorch/envs/bimanual/registry.py), else a `ManipulationEnv`. kwargs: `EnvConfig` fields."""
-    from mgtorch.envs.bimanual.env import BimanualEnv  # imports this module
-    from mgtorch.envs.bimanual.registry import is_bimanual
-
-    env_class = BimanualEnv if is_bimanual(task) else ManipulationEnv
-    return env_class(task=task, variant=variant, **kwargs)  # an unknown option is named

@@ -27,7 +27,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from mgtorch.envs.base import make_env
+from mgtorch.envs.factory import make_env
 from mgtorch.errors import ConfigError
 
 

@@ -9,7 +9,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mgtorch.envs.base import ManipulationEnv, make_env
+from mgtorch.envs.base import ManipulationEnv
+from mgtorch.envs.factory import make_env
 from mgtorch.errors import ConfigError
 from mgtorch.render import VideoWriter, offscreen_available
 from mgtorch.training.actions import action_width, controllers, step_env
@@ -44,7 +45,7 @@ def rollout_successes(policy: PolicyBase, task: str, variant: str, episodes: int
                       video_dir: Path | None = None, video_tag: str = "", batch: int = EVAL_BATCH,
                       progress: bool = False, sample_seed: int | None = None) -> list[bool]:
     """Whether each of ``episodes`` closed-loop rollouts succeeded (episode i reset with scene seed ``seed + i``;
-    the trainer passes :data:`EVAL_SCENE_SEED`), in ``task``'s environment (:func:`mgtorch.envs.base.make_env`:
+    the trainer passes :data:`EVAL_SCENE_SEED`), in ``task``'s environment (:func:`mgtorch.envs.factory.make_env`:
     a two-arm task's is a ``BimanualEnv``, stepped with both arms' actions).
 
     Up to ``batch`` episodes run in lockstep, each in its own environment: one ``policy.act`` call on the stacked
