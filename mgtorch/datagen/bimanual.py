@@ -35,14 +35,13 @@ import numpy as np
 from mgtorch.adapt.base import Adapter, SegmentPlan
 from mgtorch.datagen.bimanual_source import BimanualSource
 from mgtorch.datagen.config import DatagenConfig
-from mgtorch.datagen.generator import AttemptResult, _select, _symmetry, transit_poses
+from mgtorch.datagen.generator import AttemptResult, _select, _symmetry, act_recorded, arm_action, transit_poses
 from mgtorch.datagen.selection import nearest_symmetric_frame
 from mgtorch.datagen.source import offset_boundaries
 from mgtorch.demos.bimanual import BimanualRecorder
 from mgtorch.demos.record import SuccessHold
 from mgtorch.envs.bimanual.env import BimanualEnv
 from mgtorch.envs.bimanual.task import ArmSubtask, all_parallel
-from mgtorch.envs.controller import clip_unit
 from mgtorch.errors import ConfigError, SimulationError
 
 SUBTASK_TYPE_MODES = ("declared", "parallel")
@@ -239,15 +238,5 @@ def _execute(env: BimanualEnv, rec: BimanualRecorder | None, cmds: list[Command]
     """Both arms' delta actions towards their targets from the measured poses, plus noise, clipped; one env step."""
     action = np.empty(14)
     for a, c in enumerate(cmds):
-        arm = action[7 * a:7 * a + 6]
-        arm[:] = env.arms[a].controller.target_to_delta(env.data, c.T[:3, 3], c.T[:3, :3])
-        if c.noise > 0:
-            arm += rng.normal(0.0, c.noise, 6)
-        clip_unit(arm, out=arm)
-        action[7 * a + 6] = c.gripper
-    if rec is not None:
-        rec.before_step()
-    succ = env.act(action)
-    if rec is not None:
-        rec.after_step(action, succ)
-    return succ
+        arm_action(env.arms[a].controller, env.data, c.T, c.gripper, c.noise, rng, action[7 * a:7 * a + 7])
+    return act_recorded(env, action, rec)

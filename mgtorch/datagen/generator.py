@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 
 from mgtorch.adapt.base import Adapter, ArrayPlan
@@ -30,7 +31,7 @@ from mgtorch.datagen.source import SourceDemo, offset_boundaries
 from mgtorch.datagen.transit import skill_start, transit, transit_poses  # noqa: F401  (transit_poses: re-exported)
 from mgtorch.demos.record import EpisodeRecorder, SuccessHold
 from mgtorch.envs.base import ManipulationEnv
-from mgtorch.envs.controller import clip_unit
+from mgtorch.envs.controller import OSCController, clip_unit
 from mgtorch.envs.task import SubtaskSpec
 from mgtorch.errors import SimulationError
 
@@ -172,12 +173,24 @@ def _execute(env: ManipulationEnv, rec: EpisodeRecorder | None, T_target: np.nda
              noise: float, rng: np.random.Generator) -> bool:
     """Delta action towards T_target from the measured pose, plus Gaussian noise, clipped; one env step."""
     action = np.empty(7)
-    arm = action[:6]
-    arm[:] = env.controller.target_to_delta(env.data, T_target[:3, 3], T_target[:3, :3])
+    arm_action(env.controller, env.data, T_target, gripper, noise, rng, action)
+    return act_recorded(env, action, rec)
+
+
+def arm_action(controller: OSCController, data: mujoco.MjData, T_target: np.ndarray, gripper: float, noise: float,
+               rng: np.random.Generator, out: np.ndarray) -> None:
+    """One arm's 7 action values into `out`: the delta towards T_target from the measured pose plus Gaussian
+    noise (6 draws from `rng` when noise > 0), clipped to [-1, 1], then the gripper command."""
+    arm = out[:6]
+    arm[:] = controller.target_to_delta(data, T_target[:3, 3], T_target[:3, :3])
     if noise > 0:
         arm += rng.normal(0.0, noise, 6)
     clip_unit(arm, out=arm)
-    action[6] = gripper
+    out[6] = gripper
+
+
+def act_recorded(env: ManipulationEnv, action: np.ndarray, rec: EpisodeRecorder | None) -> bool:
+    """One env step with `action`, recorded by `rec` (its observation before, the action after); the success."""
     if rec is not None:
         rec.before_step()
     succ = env.act(action)
