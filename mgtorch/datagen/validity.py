@@ -117,6 +117,8 @@ class ValidityProbe:
         # views into MjData's fixed buffers, fetched once: each attribute access builds a new array object
         self._qfrc_actuator, self._qfrc_applied, self._qfrc_gravcomp = d.qfrc_actuator, d.qfrc_applied, d.qfrc_gravcomp
         self.thresholds = np.array([1.0, 1.0, 1.0, LIMIT_TOLERANCE])[:, None, None]
+        self.speed_limits = np.tile(SPEED_LIMITS, len(prefixes))
+        self.torque_limits = np.tile(TORQUE_LIMITS, len(prefixes))
         self.reset()
 
     def reset(self) -> None:
@@ -164,13 +166,19 @@ class ValidityProbe:
         K, out = self.k, self.out
         if K == 0:
             return
-        A = len(self.arm_names)
-        q, qvel, tau = self.states[:K, self.q_cols], self.states[:K, self.v_cols], self.tau[:K, self.dofs]
+        tau = self.tau[:K, self.dofs]
         with_gravity = tau if self.gravity is None else \
             tau + np.where(self.gravity_apart, self.gravity[:K, self.dofs], 0.0)
-        speed_limits, torque_limits = np.tile(SPEED_LIMITS, A), np.tile(TORQUE_LIMITS, A)
-        values = np.stack([np.abs(qvel) / speed_limits, np.abs(tau) / torque_limits,
-                           np.abs(with_gravity) / torque_limits,
+        self._account_joints(self.states[:K, self.q_cols], self.states[:K, self.v_cols], tau, with_gravity)
+        self._account_contacts(K)
+        self.k = 0
+
+    def _account_joints(self, q: np.ndarray, qvel: np.ndarray, tau: np.ndarray, with_gravity: np.ndarray) -> None:
+        """Account K steps' arm joint positions, speeds and torques (without and with gravity compensation
+        applied apart), each [K, J]."""
+        K, out, A = len(q), self.out, len(self.arm_names)
+        values = np.stack([np.abs(qvel) / self.speed_limits, np.abs(tau) / self.torque_limits,
+                           np.abs(with_gravity) / self.torque_limits,
                            np.maximum(np.maximum(self.lo - q, q - self.hi), 0.0)])  # [4, K, J]
         over = values > self.thresholds
         np.maximum(self.max, values.max(axis=1), out=self.max)
@@ -178,8 +186,6 @@ class ValidityProbe:
         self.over_any += over.any(axis=2).sum(axis=1)
         self.over_any_arm += over.reshape(len(CHANNELS), K, A, -1).any(axis=3).sum(axis=1)
         out.num_steps += K
-        self._account_contacts(K)
-        self.k = 0
 
     def _account_contacts(self, K: int) -> None:
         """Account the contacts of the K buffered steps: penetration, robot-table contacts and their forces."""

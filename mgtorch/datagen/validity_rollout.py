@@ -15,6 +15,8 @@ two geoms of a new deepest penetration, and the normal forces of steps in which 
 
 from __future__ import annotations
 
+import bisect
+
 import mujoco
 import numpy as np
 from mujoco import rollout
@@ -58,24 +60,18 @@ class RolloutValidityProbe(ValidityProbe):
         self.tau_cols, self.any_cols, self.table_cols = cols["tau"], cols["any"], cols["table"]
         self._rollout = rollout.Rollout(nthread=0)  # runs on the calling thread
         self._models, self._datas = [m], [self.data]  # the env's own MjData: the rollout steps it
-        self._full0 = np.zeros((1, mujoco.mj_stateSize(m, FULL)))
-        self._control = np.zeros(mujoco.mj_stateSize(m, CONTROL_SPEC))
+        # The rollout reads and writes these buffers in place (views of one step range each, all C-contiguous):
+        # row k of `_full` is the physics state buffered step k starts from, and the rollout writes each step's
+        # end into the next row, so no step's state is copied again; `_control` holds each step's controls (a
+        # chunk's, repeated); `_sensors` each step's sensor values. Time, qpos and qvel lead both FULLPHYSICS and
+        # the stored states, so `q_cols` and `v_cols` index either.
+        self._full = np.zeros((1, n + 1, mujoco.mj_stateSize(m, FULL)))
+        self._control = np.zeros((1, n, mujoco.mj_stateSize(m, CONTROL_SPEC)))
+        self._sensors = np.zeros((1, n, m.nsensordata))
         self._warmstart = np.zeros((1, m.nv))
-        self._nqv = 1 + m.nq + m.nv  # time, qpos, qvel: the same columns in FULLPHYSICS and the stored states
-        self._out: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # chunk length -> rollout buffers
-        # per buffered step: its contact sensors, and which chunk it is in at which offset; per chunk, its start
-        self.contact_any = np.zeros((n, 2))  # (number of contacts, smallest distance)
-        self.contact_table = np.zeros((n, 2))
-        self.chunk_of = np.zeros(n, dtype=np.int64)
-        self.offset = np.zeros(n, dtype=np.int64)
-        self.chunk_states: list[np.ndarray] = []
-
-    def _buffers(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if n not in self._out:
-            m = self.model
-            self._out[n] = (np.zeros((1, n, self._control.size)), np.zeros((1, n, self._full0.shape[1])),
-                            np.zeros((1, n, m.nsensordata)))
-        return self._out[n]
+        # qfrc_applied follows ctrl in a CONTROL_SPEC vector (mj_getState orders components by their mjtState bit)
+        self.applied_cols = m.nu + self.dofs
+        self._chunk_start = np.zeros((n, env.state_size))  # per chunk: its start (STATE_SPEC), to step again from
 
     def run_steps(self, n: int) -> None:
         if n > self.CAPACITY:
@@ -84,49 +80,55 @@ class RolloutValidityProbe(ValidityProbe):
             return
         if self.k + n > self.CAPACITY:
             self._flush()
-        m, d, k = self.model, self.data, self.k
-        start = np.empty(self.states.shape[1])
-        mujoco.mj_getState(m, d, start, STATE_SPEC)  # for stepping again from here (it holds the warm start)
-        mujoco.mj_getState(m, d, self._full0[0], FULL)
-        mujoco.mj_getState(m, d, self._control, CONTROL_SPEC)
+        m, d, k, full, control = self.model, self.data, self.k, self._full, self._control
+        mujoco.mj_getState(m, d, self._chunk_start[len(self.chunk_k)], STATE_SPEC)
+        mujoco.mj_getState(m, d, full[0, k], FULL)
+        mujoco.mj_getState(m, d, control[0, k], CONTROL_SPEC)
+        control[0, k + 1:k + n] = control[0, k]
         self._warmstart[0] = d.qacc_warmstart
-        control, state, sensordata = self._buffers(n)
-        control[0] = self._control
-        self._rollout.rollout(self._models, self._datas, self._full0, control, control_spec=CONTROL_SPEC,
-                              skip_checks=True, nstep=n, initial_warmstart=self._warmstart, state=state,
-                              sensordata=sensordata)
-        nqv, rows = self._nqv, slice(k, k + n)
-        self.states[k, :nqv] = self._full0[0, :nqv]  # each step's start: the chunk's, then the previous step's end
-        self.states[k + 1:k + n, :nqv] = state[0, :n - 1, :nqv]
-        self.tau[rows, self.dofs] = sensordata[0][:, self.tau_cols] + d.qfrc_applied[self.dofs]
-        self.contact_any[rows] = sensordata[0][:, self.any_cols]
-        self.contact_table[rows] = sensordata[0][:, self.table_cols]
-        self.chunk_of[rows] = len(self.chunk_states)
-        self.offset[rows] = np.arange(n)
-        self.chunk_states.append(start)
+        self._rollout.rollout(self._models, self._datas, full[:, k], control[:, k:k + n], control_spec=CONTROL_SPEC,
+                              skip_checks=True, nstep=n, initial_warmstart=self._warmstart,
+                              state=full[:, k + 1:k + 1 + n], sensordata=self._sensors[:, k:k + n])
+        self.chunk_k.append(k)
         self.k = k + n
 
     def _flush(self) -> None:
-        super()._flush()
-        self.chunk_states = []
+        K = self.k
+        if K == 0:
+            return
+        full = self._full[0, :K]
+        tau = self._sensors[0][:K, self.tau_cols] + self._control[0][:K, self.applied_cols]
+        self._account_joints(full[:, self.q_cols], full[:, self.v_cols], tau, tau)  # gravity: in the actuators
+        self._account_contacts(K)
+        self.k = 0
+        self.chunk_k = []
+        self._scratch_at = None  # the chunk indices restart
+
+    def _chunk_of(self, k: int) -> tuple[np.ndarray, int, int]:
+        """The start state of buffered step k's chunk, k's offset in it and the chunk's index."""
+        c = bisect.bisect_right(self.chunk_k, k) - 1
+        return self._chunk_start[c], k - self.chunk_k[c], c
 
     def _account_contacts(self, K: int) -> None:
-        out = self.out
-        depth = np.where(self.contact_any[:K, 0] > 0, -self.contact_any[:K, 1], 0.0)
+        out, sensors = self.out, self._sensors[0, :K]
+        depth = np.where(sensors[:, self.any_cols[0]] > 0, -sensors[:, self.any_cols[1]], 0.0)
         k = int(np.argmax(depth))  # the earliest of the deepest
         if depth[k] > out.penetration_max:
             out.penetration_max = float(depth[k])
-            # its geoms are looked up once, when the result is asked for (deeper ones may follow)
-            self._deepest = (self.chunk_states[self.chunk_of[k]], int(self.offset[k]))
-        for k in np.flatnonzero(self.contact_table[:K, 0] > 0):  # rare: the robot touches the table
-            d = self._replay(self.chunk_states[self.chunk_of[k]], int(self.offset[k]))
+            # its geoms are looked up once, when the result is asked for (deeper ones may follow); the chunk
+            # start is copied because the buffer is reused
+            start, offset, _ = self._chunk_of(k)
+            self._deepest = (start.copy(), offset)
+        table = sensors[:, self.table_cols]
+        for k in np.flatnonzero(table[:, 0] > 0):  # rare: the robot touches the table
+            d = self._replay(*self._chunk_of(int(k)))  # in step order: a chunk's later steps go on from earlier ones
             total = 0.0
             for i in range(d.ncon):
                 g1, g2 = d.contact.geom[i]
                 if self.robot_table[g1, g2]:
                     mujoco.mj_contactForce(self.model, d, i, self._force)
                     total += self._force[0]  # normal component, in the contact frame
-            depth = -float(self.contact_table[k, 1])
+            depth = -float(table[k, 1])
             rec = out.arms[self.arm_names[0]]  # the one arm's record, as the whole scene's
             rec.table_force_max = max(rec.table_force_max, total)
             rec.table_penetration_max = max(rec.table_penetration_max, depth)
@@ -137,6 +139,8 @@ class RolloutValidityProbe(ValidityProbe):
 
     def reset(self) -> None:
         super().reset()
+        self.chunk_k: list[int] = []  # the buffered step each chunk of the buffer starts at
+        self._scratch_at: tuple[int, int] | None = None  # (chunk, offset) the scratch MjData has stepped to
         self._deepest: tuple[np.ndarray, int] | None = None  # the deepest contact's chunk start and step in it
 
     def result(self) -> PhysicalValidity:
@@ -148,11 +152,17 @@ class RolloutValidityProbe(ValidityProbe):
             self._deepest = None
         return out
 
-    def _replay(self, start: np.ndarray, offset: int) -> mujoco.MjData:
+    def _replay(self, start: np.ndarray, offset: int, chunk: int | None = None) -> mujoco.MjData:
         """A scratch MjData that has run the steps of a chunk from its `start` up to and including the step at
-        `offset`: its contacts and forces are that step's."""
+        `offset`: its contacts and forces are that step's. Given the buffered `chunk`'s index, a scratch already
+        inside that chunk goes on from where it is (the same steps: mj_step's nstep is a loop)."""
         if self._scratch is None:
             self._scratch = mujoco.MjData(self.model)
-        mujoco.mj_setState(self.model, self._scratch, start, STATE_SPEC)
-        mujoco.mj_step(self.model, self._scratch, nstep=offset + 1)
+        at = self._scratch_at
+        if chunk is not None and at is not None and at[0] == chunk and at[1] < offset:
+            mujoco.mj_step(self.model, self._scratch, nstep=offset - at[1])
+        else:
+            mujoco.mj_setState(self.model, self._scratch, start, STATE_SPEC)
+            mujoco.mj_step(self.model, self._scratch, nstep=offset + 1)
+        self._scratch_at = None if chunk is None else (chunk, offset)
         return self._scratch
