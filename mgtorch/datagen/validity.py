@@ -163,7 +163,7 @@ class ValidityProbe:
 
     def _flush(self) -> None:
         """Account the buffered steps."""
-        K, out = self.k, self.out
+        K = self.k
         if K == 0:
             return
         tau = self.tau[:K, self.dofs]
