@@ -52,8 +52,9 @@ _SMALL_SQ = 1e-4
 _NEAR_PI_COS = -0.8
 _EYE3 = np.eye(3)
 _EYE4 = np.eye(4)
-_WXYZ_TO_XYZW = [1, 2, 3, 0]
-_XYZW_TO_WXYZ = [3, 0, 1, 2]
+# index arrays, not lists: numpy converts a list index anew at every call (five times the reorder's cost)
+_WXYZ_TO_XYZW = np.array([1, 2, 3, 0])
+_XYZW_TO_WXYZ = np.array([3, 0, 1, 2])
 
 
 def _f64(x: np.ndarray) -> np.ndarray:
@@ -89,12 +90,12 @@ def _cos_angle(R: np.ndarray) -> np.ndarray:
 
 def quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
     """Reorder ``[..., 4]`` quaternions from scalar-first (w, x, y, z), MuJoCo's order, to (x, y, z, w)."""
-    return _f64(q)[..., _WXYZ_TO_XYZW]
+    return _f64(q).take(_WXYZ_TO_XYZW, axis=-1)  # take: a third of [..., idx]'s cost
 
 
 def quat_xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
     """Reorder ``[..., 4]`` quaternions from scalar-last (x, y, z, w) to scalar-first (w, x, y, z)."""
-    return _f64(q)[..., _XYZW_TO_WXYZ]
+    return _f64(q).take(_XYZW_TO_WXYZ, axis=-1)
 
 
 def quat_normalize(q: np.ndarray) -> np.ndarray:
