@@ -38,6 +38,9 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 PERTURBATIONS = ("none", "dynamic")
 SETTLE_STEPS = 50  # physics steps a reset lets the objects settle on the table for
 _FINGER_SIGN = np.array([1.0, -1.0])  # robomimic's gripper_qpos: (left, -right), both positive when open
+# the warning counters _check_stable reads at every control step, as plain indices (an enum index costs 2.5x)
+_BADQACC, _BADQPOS, _BADQVEL = (int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+                                                  mujoco.mjtWarning.mjWARN_BADQVEL))
 
 
 class PhysicsMonitor(Protocol):
@@ -249,11 +252,12 @@ class ManipulationEnv:
         # `not max <= 1e3` also catches a NaN or infinite velocity (max propagates NaN)
         if not np.isfinite(d.qpos).all() or not np.abs(d.qvel).max() <= 1e3:
             raise SimulationError(f"simulation diverged at step {self.num_steps} (non-finite or huge velocity)")
-        if self._warnings[mujoco.mjtWarning.mjWARN_BADQACC] > 0:
+        warnings = self._warnings
+        if warnings[_BADQACC] > 0:
             raise SimulationError(f"MuJoCo reported bad accelerations at step {self.num_steps}")
         # on a bad position or velocity MuJoCo resets the state to the model's start and carries on: an attempt
         # would continue from there unflagged
-        if self._warnings[mujoco.mjtWarning.mjWARN_BADQPOS] > 0 or self._warnings[mujoco.mjtWarning.mjWARN_BADQVEL] > 0:
+        if warnings[_BADQPOS] > 0 or warnings[_BADQVEL] > 0:
             raise SimulationError(f"MuJoCo reset the simulation after a bad position or velocity at step "
                                   f"{self.num_steps}")
 
