@@ -5,6 +5,7 @@ train/valid masks of mgtorch/data/split.py written on close).
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
@@ -77,11 +78,23 @@ def _create_plain(group: h5py.Group, name: str, arr: np.ndarray) -> None:
     calls: the same dataset (contiguous, no creation times, h5py's type for the dtype) for a third of the
     Python; a generated demo has about 30 of them."""
     arr = np.ascontiguousarray(arr)
+    dset = h5py.h5d.create(group.id, name.encode(), _h5_type(arr.dtype), h5py.h5s.create_simple(arr.shape),
+                           dcpl=_plain_dcpl())
+    dset.write(h5py.h5s.ALL, h5py.h5s.ALL, arr)
+
+
+# HDF5 copies a dataset's creation property list and type when it creates the dataset, so one of each serves every
+# dataset (building them anew costs a fifth of a small dataset's creation)
+@functools.cache
+def _plain_dcpl() -> h5py.h5p.PropDCID:
     dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
     dcpl.set_obj_track_times(False)  # h5py's default
-    dset = h5py.h5d.create(group.id, name.encode(), h5py.h5t.py_create(arr.dtype, logical=1),
-                           h5py.h5s.create_simple(arr.shape), dcpl=dcpl)
-    dset.write(h5py.h5s.ALL, h5py.h5s.ALL, arr)
+    return dcpl
+
+
+@functools.cache
+def _h5_type(dtype: np.dtype) -> h5py.h5t.TypeID:
+    return h5py.h5t.py_create(dtype, logical=1)
 
 
 def _write_tree(group: h5py.Group, name: str, arrays: Mapping[str, Any], compression: str | None,
