@@ -43,6 +43,12 @@ _BADQACC, _BADQPOS, _BADQVEL = (int(w) for w in (mujoco.mjtWarning.mjWARN_BADQAC
                                                   mujoco.mjtWarning.mjWARN_BADQVEL))
 
 
+def _as_slice(ids: np.ndarray) -> slice | np.ndarray:
+    """Indices `ids` as the slice that selects the same entries where they are consecutive, else as they are."""
+    consecutive = len(ids) > 0 and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids)))
+    return slice(int(ids[0]), int(ids[0]) + len(ids)) if consecutive else ids
+
+
 class PhysicsMonitor(Protocol):
     """Sees every physics step of the control steps run while it is attached (`ManipulationEnv.monitor`)."""
 
@@ -121,6 +127,9 @@ class ManipulationEnv:
         self.finger_qpos = m.jnt_qposadr[[m.joint(j).id for j in FINGER_JOINTS]]
         self.finger_dofs = m.jnt_dofadr[[m.joint(j).id for j in FINGER_JOINTS]]
         self.site_id = self.controller.site_id
+        # what observation() reads at every control step, as slices where the ids are consecutive (the Panda's are):
+        # a slice and a copy cost half a fancy index
+        self._obs_ids = tuple(_as_slice(ids) for ids in (self.arm_qpos, self.arm_dofs, self.finger_qpos))
         # The eef quaternion's sign reference: the site's orientation at the home joint angles (gripper down).
         home = mujoco.MjData(m)
         home.qpos[self.arm_qpos] = Q_HOME
@@ -249,8 +258,9 @@ class ManipulationEnv:
 
     def _check_stable(self) -> None:
         d = self.data
-        # `not max <= 1e3` also catches a NaN or infinite velocity (max propagates NaN)
-        if not np.isfinite(d.qpos).all() or not np.abs(d.qvel).max() <= 1e3:
+        # `not max <= 1e3` also catches a NaN or infinite velocity (max propagates NaN); .all and .max's own
+        # reductions, without their Python wrappers
+        if not np.logical_and.reduce(np.isfinite(d.qpos)) or not np.maximum.reduce(np.abs(d.qvel)) <= 1e3:
             raise SimulationError(f"simulation diverged at step {self.num_steps} (non-finite or huge velocity)")
         warnings = self._warnings
         if warnings[_BADQACC] > 0:
@@ -352,18 +362,19 @@ class ManipulationEnv:
     def observation(self) -> dict[str, np.ndarray]:
         """robomimic observation dict: the low-dim keys, and `<camera>_image` (H, W, 3) uint8 per configured
         camera."""
-        d = self.data
-        q = d.qpos[self.arm_qpos]
+        d, site = self.data, self.site_id
+        arm_qpos, arm_dofs, finger_qpos = self._obs_ids
+        q = d.qpos[arm_qpos].copy()
         quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, d.site_xmat[self.site_id])
+        mujoco.mju_mat2Quat(quat, d.site_xmat[site])
         obs = {
-            "robot0_eef_pos": d.site_xpos[self.site_id].copy(),
+            "robot0_eef_pos": d.site_xpos[site].copy(),
             "robot0_eef_quat": quat_wxyz_to_xyzw(self.observed_quat("robot0_eef", quat, self.eef_quat_ref)),
-            "robot0_gripper_qpos": d.qpos[self.finger_qpos] * _FINGER_SIGN,
+            "robot0_gripper_qpos": d.qpos[finger_qpos] * _FINGER_SIGN,
             "robot0_joint_pos": q,
             "robot0_joint_pos_cos": np.cos(q),
             "robot0_joint_pos_sin": np.sin(q),
-            "robot0_joint_vel": d.qvel[self.arm_dofs],
+            "robot0_joint_vel": d.qvel[arm_dofs].copy(),
             "object": self.task.object_obs(self),
         }
         if self.renderer is not None:
