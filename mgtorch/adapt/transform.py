@@ -32,7 +32,7 @@ class TransformAdapter(Adapter):
              object_name: str | None, frame_offset: np.ndarray | None = None) -> SegmentPlan:
         if T_obj_src is None or T_obj_now is None:  # no reference object: replay untransformed
             return ArrayPlan(src_targets)
-        with torch.no_grad():
+        with torch.inference_mode():  # the same kernels as no_grad, with less bookkeeping per op
             out = self.module(torch.from_numpy(src_targets)[None], torch.from_numpy(T_obj_src)[None],
                               torch.from_numpy(T_obj_now)[None])
         return ArrayPlan(out[0].numpy())
