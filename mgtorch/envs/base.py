@@ -38,6 +38,15 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 PERTURBATIONS = ("none", "dynamic")
 SETTLE_STEPS = 50  # physics steps a reset lets the objects settle on the table for
 _FINGER_SIGN = np.array([1.0, -1.0])  # robomimic's gripper_qpos: (left, -right), both positive when open
+# the warning counters _check_stable reads at every control step, as plain indices (an enum index costs 2.5x)
+_BADQACC, _BADQPOS, _BADQVEL = (int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+                                                  mujoco.mjtWarning.mjWARN_BADQVEL))
+
+
+def _as_slice(ids: np.ndarray) -> slice | np.ndarray:
+    """Indices `ids` as the slice that selects the same entries where they are consecutive, else as they are."""
+    consecutive = len(ids) > 0 and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids)))
+    return slice(int(ids[0]), int(ids[0]) + len(ids)) if consecutive else ids
 
 
 class PhysicsMonitor(Protocol):
@@ -118,6 +127,9 @@ class ManipulationEnv:
         self.finger_qpos = m.jnt_qposadr[[m.joint(j).id for j in FINGER_JOINTS]]
         self.finger_dofs = m.jnt_dofadr[[m.joint(j).id for j in FINGER_JOINTS]]
         self.site_id = self.controller.site_id
+        # what observation() reads at every control step, as slices where the ids are consecutive (the Panda's are):
+        # a slice and a copy cost half a fancy index
+        self._obs_ids = tuple(_as_slice(ids) for ids in (self.arm_qpos, self.arm_dofs, self.finger_qpos))
         # The eef quaternion's sign reference: the site's orientation at the home joint angles (gripper down).
         home = mujoco.MjData(m)
         home.qpos[self.arm_qpos] = Q_HOME
@@ -246,14 +258,16 @@ class ManipulationEnv:
 
     def _check_stable(self) -> None:
         d = self.data
-        # `not max <= 1e3` also catches a NaN or infinite velocity (max propagates NaN)
-        if not np.isfinite(d.qpos).all() or not np.abs(d.qvel).max() <= 1e3:
+        # `not max <= 1e3` also catches a NaN or infinite velocity (max propagates NaN); .all and .max's own
+        # reductions, without their Python wrappers
+        if not np.logical_and.reduce(np.isfinite(d.qpos)) or not np.maximum.reduce(np.abs(d.qvel)) <= 1e3:
             raise SimulationError(f"simulation diverged at step {self.num_steps} (non-finite or huge velocity)")
-        if self._warnings[mujoco.mjtWarning.mjWARN_BADQACC] > 0:
+        warnings = self._warnings
+        if warnings[_BADQACC] > 0:
             raise SimulationError(f"MuJoCo reported bad accelerations at step {self.num_steps}")
         # on a bad position or velocity MuJoCo resets the state to the model's start and carries on: an attempt
         # would continue from there unflagged
-        if self._warnings[mujoco.mjtWarning.mjWARN_BADQPOS] > 0 or self._warnings[mujoco.mjtWarning.mjWARN_BADQVEL] > 0:
+        if warnings[_BADQPOS] > 0 or warnings[_BADQVEL] > 0:
             raise SimulationError(f"MuJoCo reset the simulation after a bad position or velocity at step "
                                   f"{self.num_steps}")
 
@@ -348,18 +362,19 @@ class ManipulationEnv:
     def observation(self) -> dict[str, np.ndarray]:
         """robomimic observation dict: the low-dim keys, and `<camera>_image` (H, W, 3) uint8 per configured
         camera."""
-        d = self.data
-        q = d.qpos[self.arm_qpos]
+        d, site = self.data, self.site_id
+        arm_qpos, arm_dofs, finger_qpos = self._obs_ids
+        q = d.qpos[arm_qpos].copy()
         quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, d.site_xmat[self.site_id])
+        mujoco.mju_mat2Quat(quat, d.site_xmat[site])
         obs = {
-            "robot0_eef_pos": d.site_xpos[self.site_id].copy(),
+            "robot0_eef_pos": d.site_xpos[site].copy(),
             "robot0_eef_quat": quat_wxyz_to_xyzw(self.observed_quat("robot0_eef", quat, self.eef_quat_ref)),
-            "robot0_gripper_qpos": d.qpos[self.finger_qpos] * _FINGER_SIGN,
+            "robot0_gripper_qpos": d.qpos[finger_qpos] * _FINGER_SIGN,
             "robot0_joint_pos": q,
             "robot0_joint_pos_cos": np.cos(q),
             "robot0_joint_pos_sin": np.sin(q),
-            "robot0_joint_vel": d.qvel[self.arm_dofs],
+            "robot0_joint_vel": d.qvel[arm_dofs].copy(),
             "object": self.task.object_obs(self),
         }
         if self.renderer is not None:
