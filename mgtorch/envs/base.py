@@ -43,12 +43,6 @@ _BADQACC, _BADQPOS, _BADQVEL = (int(w) for w in (mujoco.mjtWarning.mjWARN_BADQAC
                                                   mujoco.mjtWarning.mjWARN_BADQVEL))
 
 
-def _as_slice(ids: np.ndarray) -> slice | np.ndarray:
-    """Indices `ids` as the slice that selects the same entries where they are consecutive, else as they are."""
-    consecutive = len(ids) > 0 and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids)))
-    return slice(int(ids[0]), int(ids[0]) + len(ids)) if consecutive else ids
-
-
 class PhysicsMonitor(Protocol):
     """Sees every physics step of the control steps run while it is attached (`ManipulationEnv.monitor`)."""
 
@@ -127,9 +121,6 @@ class ManipulationEnv:
         self.finger_qpos = m.jnt_qposadr[[m.joint(j).id for j in FINGER_JOINTS]]
         self.finger_dofs = m.jnt_dofadr[[m.joint(j).id for j in FINGER_JOINTS]]
         self.site_id = self.controller.site_id
-        # what observation() reads at every control step, as slices where the ids are consecutive (the Panda's are):
-        # a slice and a copy cost half a fancy index
-        self._obs_ids = tuple(_as_slice(ids) for ids in (self.arm_qpos, self.arm_dofs, self.finger_qpos))
         # The eef quaternion's sign reference: the site's orientation at the home joint angles (gripper down).
         home = mujoco.MjData(m)
         home.qpos[self.arm_qpos] = Q_HOME
@@ -363,18 +354,17 @@ class ManipulationEnv:
         """robomimic observation dict: the low-dim keys, and `<camera>_image` (H, W, 3) uint8 per configured
         camera."""
         d, site = self.data, self.site_id
-        arm_qpos, arm_dofs, finger_qpos = self._obs_ids
-        q = d.qpos[arm_qpos].copy()
+        q = d.qpos[self.arm_qpos]
         quat = np.empty(4)
         mujoco.mju_mat2Quat(quat, d.site_xmat[site])
         obs = {
             "robot0_eef_pos": d.site_xpos[site].copy(),
             "robot0_eef_quat": quat_wxyz_to_xyzw(self.observed_quat("robot0_eef", quat, self.eef_quat_ref)),
-            "robot0_gripper_qpos": d.qpos[finger_qpos] * _FINGER_SIGN,
+            "robot0_gripper_qpos": d.qpos[self.finger_qpos] * _FINGER_SIGN,
             "robot0_joint_pos": q,
             "robot0_joint_pos_cos": np.cos(q),
             "robot0_joint_pos_sin": np.sin(q),
-            "robot0_joint_vel": d.qvel[arm_dofs].copy(),
+            "robot0_joint_vel": d.qvel[self.arm_dofs],
             "object": self.task.object_obs(self),
         }
         if self.renderer is not None:
