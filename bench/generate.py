@@ -25,8 +25,8 @@ would reach if it cost nothing but MuJoCo's physics: raw mj_step/s of the task's
 attempt's control steps x n_substeps plus each reset's settling steps, over the kept demos: the success rate is
 included). The share is the pipeline's demos/min over that ceiling. Physics in an attempt (contacts, a grasped
 cube) costs more per step than the resting scene, so a second ceiling times mj_step from the stored states of
-the kept demos themselves (`--state-demos` of them): the share of that one is what the Python around MuJoCo
-leaves. Validity's cost is the ratio of the two runs' times.
+the kept demos themselves (`--state-demos` of them, once a round, the fastest): the share of that one is what the
+Python around MuJoCo leaves. Validity's cost is the ratio of the two runs' times.
 """
 
 from __future__ import annotations
@@ -186,7 +186,7 @@ def share_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
     print(header)
     print("-" * len(header))
     rows: dict[tuple[str, bool], dict] = {}
-    rates, rates_cpu, work = [], [], set()
+    rates, rates_cpu, state_rates, work = [], [], [], set()
     for rnd in range(args.repeats):  # interleaved, so a slow spell of the host hits every setting alike
         for validity in (False, True):
             for code, path in codes.items():
@@ -206,18 +206,21 @@ def share_section(args: argparse.Namespace, source: Path, tmp: Path) -> None:
                 print(f"{code:>8} {'on' if validity else 'off':>8} {r['num_success']:>5} {r['num_attempts']:>8} "
                       f"{r['wall']:>7.1f} {r['cpu']:>6.1f} {r['num_success'] / r['wall'] * 60:>9.1f} "
                       f"{r['rate']:>9.0f} {r['rate_cpu']:>7.0f}")
+        # the kept demos' own physics, once a round like the resting scene's (the host's speed drifts): the fastest
+        state_rates.append(_demo_state_rate(tmp / f"share_this_validity0_round{rnd}" / "demo.hdf5", args.state_demos,
+                                            task=args.task))
     # the ceiling: the fastest raw physics measured in the section (so no slow spell inflates a share), over the
     # physics steps a kept demo needs; each setting keeps its fastest run
     n = rows["this", False]["num_success"]
     per_demo = physics / n
     ceiling, ceiling_cpu = max(rates) * 60 / per_demo, max(rates_cpu) * 60 / per_demo  # demos/min of physics alone
-    # CPU time
-    state_rate = _demo_state_rate(rows["this", False]["out"] / "demo.hdf5", args.state_demos, task=args.task)
+    state_rate = max(state_rates)  # CPU time
     print(f"\nphysics steps per kept demo {per_demo:.0f} (all attempts' control steps x {n_substeps} + "
           f"{SETTLE_STEPS} per reset; success rate {rows['this', False]['success_rate']:.1%}); fastest raw mj_step/s "
           f"of the resting scene {max(rates):.0f} (CPU time {max(rates_cpu):.0f}): ceiling {ceiling:.0f} demos/min "
-          f"per core ({ceiling_cpu:.0f}); raw mj_step/s (CPU time) from the states of {args.state_demos} kept demos "
-          f"{state_rate:.0f}, {state_rate / max(rates_cpu):.2f}x the resting scene's")
+          f"per core ({ceiling_cpu:.0f}); raw mj_step/s (CPU time) from the states of {args.state_demos} kept demos, "
+          f"fastest of {args.repeats} rounds, {state_rate:.0f}, {state_rate / max(rates_cpu):.2f}x the resting "
+          f"scene's")
     shares = {}
     for code in codes:
         for validity in (False, True):
