@@ -364,5 +364,29 @@ def test_problematic_attempts_are_counted_by_reason_and_survive_resume(tmp_path:
                                         "simulation diverged (non-finite or huge velocity)": 1}
     assert (prog.num_problematic, prog.num_failures, prog.subtask_failures) == (3, 1, {"grasp": 1})
     write_json(tmp_path / "progress.json", prog.record(), indent=None)  # as the runner saves it; resume reads it
-    assert Progress(**json.loads((tmp_path / "progress.json").read_text())) == prog
+    assert Progress.from_record(json.loads((tmp_path / "progress.json").read_text())) == prog
     assert problem_reason("Nan in QACC at DOF 12, value 3.5e+07 after 0.25 s") == "Nan in QACC, value # after # s"
+
+
+def test_progress_keeps_demo_lengths_as_exact_sums(tmp_path: Path) -> None:
+    """The lengths' mean, std and max from progress.json's integer sums equal numpy's over the lengths themselves,
+    the file does not grow with the number of demos, and a progress.json listing every length (as earlier
+    versions wrote it) resumes to the same counters."""
+    rng = np.random.default_rng(0)
+    lengths = rng.integers(60, 400, 5000)
+    prog = Progress()
+    sizes = []
+    for a, n in enumerate(lengths):
+        prog.count(AttemptOutcome(a, True, False, None, [0], None, int(n), "", None))
+        if a in (9, 4999):
+            write_json(tmp_path / "progress.json", prog.record(), indent=None)
+            sizes.append((tmp_path / "progress.json").stat().st_size)
+    mean, std, top = prog.length_stats()
+    assert mean == pytest.approx(lengths.mean(), rel=1e-15)
+    assert std == pytest.approx(lengths.std(), rel=1e-12)
+    assert top == lengths.max() and prog.control_steps == lengths.sum()
+    assert sizes[1] - sizes[0] < 40  # a few more digits in the sums, not 4990 more entries
+    assert Progress.from_record(json.loads((tmp_path / "progress.json").read_text())) == prog
+    old = {k: v for k, v in prog.record().items() if not k.startswith("length_")} | {"lengths": lengths.tolist()}
+    assert Progress.from_record(old) == prog
+    assert Progress().length_stats() == (0.0, 0.0, 0)

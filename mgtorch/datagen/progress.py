@@ -3,6 +3,7 @@ counters (`Progress`, saved as progress.json after every consumed attempt, so `r
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import asdict, dataclass, field
 from typing import NamedTuple
@@ -51,7 +52,11 @@ class Progress:
     num_over_limits: int = 0  # successes not kept for going past Franka's limits (reject_over_limits)
     over_limits: dict[str, int] = field(default_factory=dict)  # limit -> such attempts (one attempt: 1 or more)
     aborted: dict[str, int] = field(default_factory=dict)  # abort_reason -> failures ended before a segment ran
-    lengths: list[int] = field(default_factory=list)
+    # the kept demos' lengths (control steps) as exact integer sums: the file stays a few hundred bytes however long
+    # the run (a list of every length made rewriting it after each attempt cost O(demos): 4 ms at 10 000 demos)
+    length_sum: int = 0
+    length_sq_sum: int = 0
+    length_max: int = 0
     control_steps: int = 0  # of every attempt consumed (kept or not)
     wall_time: float = 0.0
     # of the first physical_validity.num_demos kept demos (a progress.json from before this field: none)
@@ -61,11 +66,36 @@ class Progress:
         if isinstance(self.physical_validity, dict):
             self.physical_validity = PhysicalValidity(**self.physical_validity)
 
+    @classmethod
+    def from_record(cls, record: dict) -> Progress:
+        """The Progress a `record()` saved; a progress.json that lists every length (`lengths`, as earlier
+        versions wrote it) is read into the sums."""
+        record = dict(record)
+        lengths = record.pop("lengths", None)
+        prog = cls(**record)
+        for n in lengths or ():
+            prog.add_length(int(n))
+        return prog
+
+    def add_length(self, n: int) -> None:
+        """Count one kept demo of n control steps."""
+        self.length_sum += n
+        self.length_sq_sum += n * n
+        self.length_max = max(self.length_max, n)
+
+    def length_stats(self) -> tuple[float, float, int]:
+        """Mean, standard deviation (population, as np.std) and maximum of the kept demos' lengths; zeros without
+        any. The variance is formed in exact integers, (n * sum(x^2) - sum(x)^2) / n^2, so it does not cancel."""
+        n = self.num_success
+        if n == 0:
+            return 0.0, 0.0, 0
+        return self.length_sum / n, math.sqrt(n * self.length_sq_sum - self.length_sum ** 2) / n, self.length_max
+
     def count(self, r: AttemptOutcome) -> None:
         """Count one consumed attempt (in attempt order)."""
         if r.success:
             self.num_success += 1
-            self.lengths.append(r.num_steps)
+            self.add_length(r.num_steps)
             if r.validity is not None:
                 self.physical_validity.merge(r.validity)
         elif r.over_limits:
@@ -87,5 +117,5 @@ class Progress:
         self.control_steps += r.num_steps
 
     def record(self) -> dict:
-        """The JSON record `Progress(**record)` reads back; shallow (asdict copies `lengths` at every attempt)."""
+        """The JSON record `Progress.from_record` reads back; shallow (asdict would copy every field again)."""
         return {**vars(self), "physical_validity": asdict(self.physical_validity)}

@@ -198,7 +198,7 @@ def _generate(cfg: GenerateConfig, source: Path, out: Path, config_yaml: str | N
     if (demo_path.exists() or progress_path.exists()) and not cfg.resume:
         raise ConfigError(f"{out} already holds a generation run; pass resume=true to continue it or choose "
                           f"another out=")
-    prog = Progress(**json.loads(progress_path.read_text())) if cfg.resume and progress_path.exists() \
+    prog = Progress.from_record(json.loads(progress_path.read_text())) if cfg.resume and progress_path.exists() \
         else Progress()
     extra = {"generator": "mgtorch", "adapt": cfg.adapt.name, "source": str(source), "seed": cfg.seed,
              "success_hold_steps": cfg.datagen.success_hold_steps}
@@ -308,7 +308,8 @@ def _reconcile(prog: Progress, writer: DatasetWriter) -> None:
     with h5py.File(writer.partial_path, "r") as f:
         last = max(int(f[f"data/{n}"].attrs["attempt"]) for n in writer.demo_names)
         lengths = [int(f[f"data/{n}"].attrs["num_samples"]) for n in writer.demo_names[prog.num_success:]]
-    prog.lengths += lengths
+    for n in lengths:
+        prog.add_length(n)
     prog.control_steps += sum(lengths)
     prog.num_success = writer.num_demos
     prog.next_attempt = max(prog.next_attempt, last + 1)
@@ -339,7 +340,7 @@ def _max_attempt(writer: DatasetWriter) -> int:
 
 
 def _stats(prog: Progress, cfg: GenerateConfig, source: Path, out: Path) -> dict:
-    lengths = np.asarray(prog.lengths, dtype=np.float64)
+    length_mean, length_std, length_max = prog.length_stats()
     n = prog.next_attempt
     return {
         "task": cfg.task.name, "variant": cfg.task.variant, "adapt": cfg.adapt.name,
@@ -347,9 +348,7 @@ def _stats(prog: Progress, cfg: GenerateConfig, source: Path, out: Path) -> dict
         "success_rate": prog.num_success / max(n, 1),
         "num_success": prog.num_success, "num_failures": prog.num_failures,
         "num_problematic": prog.num_problematic, "num_attempts": n,
-        "ep_length_mean": float(lengths.mean()) if len(lengths) else 0.0,
-        "ep_length_std": float(lengths.std()) if len(lengths) else 0.0,
-        "ep_length_max": int(lengths.max()) if len(lengths) else 0,
+        "ep_length_mean": length_mean, "ep_length_std": length_std, "ep_length_max": length_max,
         "num_control_steps": prog.control_steps,  # all attempts' (a resumed run: since progress.json had it)
         "subtask_failures": prog.subtask_failures,
         "problematic_reasons": prog.problematic_reasons,  # the simulator's errors, step numbers and values removed
