@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import h5py
+import numpy as np
 
 from mgtorch.render.states_to_obs import states_to_obs
 
@@ -45,3 +46,11 @@ def _cut(demo: h5py.Group, steps: int) -> None:
         del demo[name]
         demo.create_dataset(name, data=values)
     demo.attrs["num_samples"] = min(steps, length)
+
+
+def datasets(path: Path) -> dict[str, np.ndarray]:
+    """Every dataset of an HDF5 file, by its path in the file, read whole."""
+    out: dict[str, np.ndarray] = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None)
+    return out

@@ -18,6 +18,7 @@ from mgtorch.envs.config import TaskConfig
 from mgtorch.render import offscreen_available
 from mgtorch.render.playback import playback
 from mgtorch.render.states_to_obs import states_to_obs
+from tests.image_files import datasets
 
 OK, WHY = offscreen_available()
 pytestmark = pytest.mark.skipif(not OK, reason=f"no offscreen GL here ({WHY})")
@@ -35,13 +36,6 @@ def _generate(source: Path, out: Path, **kwargs) -> Path:
     return out / "demo.hdf5"
 
 
-def _datasets(path: Path) -> dict[str, np.ndarray]:
-    out: dict[str, np.ndarray] = {}
-    with h5py.File(path, "r") as f:
-        f.visititems(lambda name, obj: out.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None)
-    return out
-
-
 @pytest.fixture(scope="module")
 def runs(tray_source: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("two_arm_cameras")
@@ -54,7 +48,7 @@ def runs(tray_source: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[st
 def test_states_to_obs_adds_to_a_two_arm_file_what_a_two_arm_camera_run_records(runs: dict[str, Path],
                                                                                  tmp_path: Path) -> None:
     out = states_to_obs(runs["lowdim"], tmp_path / "image.hdf5", CAMERAS, SIZE, progress=False)
-    converted, recorded = _datasets(out), _datasets(runs["attempt"])
+    converted, recorded = datasets(out), datasets(runs["attempt"])
     assert converted.keys() == recorded.keys()
     assert all(np.array_equal(converted[k], recorded[k]) for k in recorded)
     with h5py.File(out, "r") as f, h5py.File(runs["attempt"], "r") as g:

@@ -22,6 +22,7 @@ from mgtorch.errors import ConfigError, DatasetError
 from mgtorch.render import offscreen_available
 from mgtorch.render.playback import playback
 from mgtorch.render.states_to_obs import states_to_obs
+from tests.image_files import datasets
 
 OK, WHY = offscreen_available()
 pytestmark = pytest.mark.skipif(not OK, reason=f"no offscreen GL here ({WHY})")
@@ -38,13 +39,6 @@ def _generate(source: Path, out: Path, **kwargs) -> Path:
     finally:
         torch.set_num_threads(threads)
     return out / "demo.hdf5"
-
-
-def _datasets(path: Path) -> dict[str, np.ndarray]:
-    out: dict[str, np.ndarray] = {}
-    with h5py.File(path, "r") as f:
-        f.visititems(lambda name, obj: out.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +70,7 @@ def test_camera_run_writes_chunked_uint8_frames(runs: dict[str, Path]) -> None:
 
 
 def test_render_modes_and_workers_write_the_same_data_and_lowdim_is_unchanged(runs: dict[str, Path]) -> None:
-    kept, attempt, lowdim = (_datasets(runs[k]) for k in ("kept", "attempt", "lowdim"))
+    kept, attempt, lowdim = (datasets(runs[k]) for k in ("kept", "attempt", "lowdim"))
     assert kept.keys() == attempt.keys()
     assert all(np.array_equal(kept[k], attempt[k]) for k in kept)
     images = {k for k in kept if k.endswith("_image")}
@@ -88,8 +82,8 @@ def test_resumed_camera_run_equals_a_straight_one(stack_source: Path, runs: dict
     out = tmp_path / "resumed"
     cams = {"cameras": CAMERAS, "camera_size": SIZE}
     _generate(stack_source, out, num_demos=1, **cams)
-    resumed = _datasets(_generate(stack_source, out, resume=True, **cams))
-    straight = _datasets(runs["kept"])
+    resumed = datasets(_generate(stack_source, out, resume=True, **cams))
+    straight = datasets(runs["kept"])
     assert resumed.keys() == straight.keys() and all(np.array_equal(resumed[k], straight[k]) for k in straight)
     with pytest.raises(DatasetError, match="different env_args"):  # other cameras: not the same file
         _generate(stack_source, out, resume=True, num_demos=3, cameras=["agentview"], camera_size=SIZE)
@@ -101,7 +95,7 @@ def test_states_to_obs_adds_what_a_camera_run_records(runs: dict[str, Path], tmp
     out = states_to_obs(src, tmp_path / "image.hdf5", CAMERAS, SIZE, progress=False)
     assert hashlib.sha256(src.read_bytes()).hexdigest() == digest  # the source is only read
     assert not list(tmp_path.glob("*.partial"))
-    converted, recorded = _datasets(out), _datasets(runs["kept"])
+    converted, recorded = datasets(out), datasets(runs["kept"])
     assert converted.keys() == recorded.keys()
     assert all(np.array_equal(converted[k], recorded[k]) for k in recorded)
     with h5py.File(out, "r") as f, h5py.File(runs["kept"], "r") as g:
