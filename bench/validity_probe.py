@@ -19,8 +19,7 @@ import numpy as np
 
 from mgtorch.adapt.registry import adapter_from_config
 from mgtorch.datagen.config import AdaptConfig, DatagenConfig
-from mgtorch.datagen.generator import generate_attempt
-from mgtorch.datagen.runner import attempt_seed
+from mgtorch.datagen.runner import run_attempt
 from mgtorch.datagen.source import load_source_demos
 from mgtorch.datagen.validity import ValidityProbe
 from mgtorch.datagen.validity_rollout import RolloutValidityProbe
@@ -35,14 +34,7 @@ def run(env: ManipulationEnv, sources: list, probe_type: type | None, attempts: 
     steps, last = 0, []
     t0 = time.process_time()
     for a in range(attempts):
-        env.reset(seed=attempt_seed(0, a))
-        if probe is not None:
-            probe.reset()
-        env.monitor = probe
-        try:
-            r = generate_attempt(env, sources, adapter, DatagenConfig(), np.random.default_rng([0, a, 7]))
-        finally:
-            env.monitor = None
+        r = run_attempt(env, sources, adapter, DatagenConfig(), 0, a, probe)
         if probe is not None and r.success:
             probe.result()
         steps += len(r.recorder)

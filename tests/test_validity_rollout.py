@@ -11,8 +11,7 @@ import pytest
 
 from mgtorch.adapt.registry import adapter_from_config
 from mgtorch.datagen.config import AdaptConfig, DatagenConfig
-from mgtorch.datagen.generator import generate_attempt
-from mgtorch.datagen.runner import attempt_seed
+from mgtorch.datagen.runner import run_attempt
 from mgtorch.datagen.source import load_source_demos
 from mgtorch.datagen.validity import TABLE_FORCE_LIMIT, ValidityProbe
 from mgtorch.datagen.validity_rollout import RolloutValidityProbe, make_probe
@@ -45,13 +44,7 @@ def _attempts(env: ManipulationEnv, source: Path, probe_type: type, n: int) -> l
     adapter = adapter_from_config(AdaptConfig(name="transform"))
     probe, out = probe_type(env), []
     for a in range(n):
-        env.reset(seed=attempt_seed(0, a))
-        probe.reset()
-        env.monitor = probe
-        try:
-            r = generate_attempt(env, sources, adapter, DatagenConfig(), np.random.default_rng([0, a, 7]))
-        finally:
-            env.monitor = None
+        r = run_attempt(env, sources, adapter, DatagenConfig(), 0, a, probe)
         out.append((r.success, r.recorder.episode().states, probe.result()))
     return out
 

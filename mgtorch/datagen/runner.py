@@ -23,6 +23,7 @@ import signal
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from multiprocessing import forkserver
 from pathlib import Path
 
@@ -33,6 +34,7 @@ from tqdm import tqdm
 from mgtorch.adapt.registry import adapter_from_config
 from mgtorch.data.robomimic_io import DatasetWriter, list_demos, read_episode
 from mgtorch.datagen.config import GenerateConfig
+from mgtorch.datagen.generator import AttemptResult, generate_attempt
 from mgtorch.datagen.progress import AttemptOutcome, Progress
 from mgtorch.datagen.ray_launcher import RayPool
 from mgtorch.datagen.selection import get_selection
@@ -67,6 +69,22 @@ def resolve_paths(cfg: GenerateConfig) -> tuple[Path, Path]:
 
 def attempt_seed(seed: int, attempt: int) -> int:
     return int(np.random.SeedSequence([seed, attempt]).generate_state(1)[0])
+
+
+def run_attempt(env: ManipulationEnv, sources: list, adapter, datagen, seed: int, a: int, probe=None,
+                generate: Callable[..., AttemptResult] = generate_attempt) -> AttemptResult:
+    """Attempt `a` of a run with `seed`: its scene (`attempt_seed`) and its own random stream, so any run of
+    attempt `a` does the same, with `probe` (reset first) attached as `env.monitor` while it runs. `generate`:
+    the task kind's attempt function (`generate_attempt` for a single arm)."""
+    env.reset(seed=attempt_seed(seed, a))
+    rng = np.random.default_rng([seed, a, 7])
+    if probe is not None:  # measured while it runs, rather than simulated again once kept
+        probe.reset()
+        env.monitor = probe
+    try:
+        return generate(env, sources, adapter, datagen, rng, record=True)
+    finally:
+        env.monitor = None
 
 
 def make_env(cfg: GenerateConfig, cameras: bool = True) -> ManipulationEnv:
@@ -112,15 +130,7 @@ def _load_sources(cfg: GenerateConfig, source: str | Path, task) -> list:
 
 def _run_attempt(a: int) -> AttemptOutcome:
     cfg, env, probe = _W["cfg"], _W["env"], _W["probe"]
-    env.reset(seed=attempt_seed(cfg.seed, a))
-    rng = np.random.default_rng([cfg.seed, a, 7])
-    if probe is not None:  # measured while it runs, rather than simulated again once kept
-        probe.reset()
-        env.monitor = probe
-    try:
-        r = _W["generate"](env, _W["sources"], _W["adapter"], cfg.datagen, rng, record=True)
-    finally:
-        env.monitor = None
+    r = run_attempt(env, _W["sources"], _W["adapter"], cfg.datagen, cfg.seed, a, probe, _W["generate"])
     validity = probe.result() if probe is not None and r.success else None
     over_limits = tuple(validity.limits_exceeded()) if validity is not None and cfg.reject_over_limits else ()
     success = r.success and not over_limits
